@@ -1,0 +1,25 @@
+"""Replication of Rahman, Rashid & Hossain (2018), arXiv 1807.08272, in MuJoCo/dm_control.
+
+Modules: :mod:`replication.model` (the MJCF), :mod:`replication.scenarios` (every
+paper-vs-code choice), :mod:`replication.env` (the dm_control task),
+:mod:`replication.gym_env` (a Gymnasium adapter, ``replication/BalanceRobot-v0``).
+"""
+
+import os
+
+# Headless by default: MuJoCo renders offscreen through EGL (no display needed).
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+GYM_ID = "replication/BalanceRobot-v0"
+
+
+def _register_gym() -> None:
+    try:
+        import gymnasium
+    except ImportError:  # pragma: no cover - gymnasium is in the lock
+        return
+    if GYM_ID not in gymnasium.registry:
+        gymnasium.register(id=GYM_ID, entry_point="replication.gym_env:BalanceRobotEnv")
+
+
+_register_gym()

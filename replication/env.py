@@ -1,0 +1,329 @@
+"""The balance-robot domain: a dm_control task of the paper's two-wheeled robot.
+
+Reads like a dm_control suite domain (``suite/cartpole.py``): a :class:`Physics` of
+named accessors, a :class:`Balance` task, and :func:`load`, which returns a
+:class:`BalanceEnvironment` (a ``control.Environment``) for a scenario.
+
+The task (paper, Section III and Algorithm 1): keep the pitch reading inside
+``scenario.pitch_limit``. Reward 1 for every iteration that ends inside the limit;
+the iteration that leaves it ends the episode with reward 0 and discount 0. The -100
+penalty of Algorithm 1 is the agents' business (their update rule), not the
+environment's. The episode is truncated (discount 1) after ``max_iterations``.
+
+The action is the diff-drive command ``v`` in m/s (``cmd_vel.linear.x``); both wheels
+are velocity-servoed to ``v / wheel radius`` with the scenario's torque limit. With a
+non-zero ``command_hold`` the servo targets change only every ``command_hold`` seconds
+of simulated time, as the Gazebo plugin's 10 Hz update did.
+
+Speed: ``control.Environment.step`` costs tens of microseconds per iteration on top of
+the physics (task callbacks, observation dict, spec bookkeeping). ``BalanceEnvironment``
+in its default ``fast=True`` mode keeps the dm_env contract but advances MuJoCo with one
+``mj_step(..., nstep=control_period)`` and reads pitch straight from ``qpos``;
+:meth:`BalanceEnvironment.advance` is the allocation-free core that training loops call.
+Both paths give bit-identical trajectories (``tests/test_env.py``).
+"""
+
+from __future__ import annotations
+
+import collections
+import math
+
+import dm_env
+import mujoco
+import numpy as np
+from dm_control import mujoco as dm_mujoco
+from dm_control.rl import control
+from dm_control.suite import base
+from dm_env import specs
+
+from replication import model
+from replication.scenarios import Scenario, ScenarioError, get
+
+#: The paper's largest wheel command, m/s; commands are clipped to +-this.
+MAX_COMMAND = 200.0
+_RAD2DEG = 180.0 / math.pi
+_CODE_SCALE = 180.0 / 3.14  # the authors' conversion, with their 3.14
+
+
+def true_pitch_deg(w: float, x: float, y: float, z: float) -> float:
+    """Pitch (rotation about body y, Z-Y-X Euler) of a unit quaternion, degrees."""
+    s = 2.0 * (w * y - z * x)
+    s = 1.0 if s > 1.0 else (-1.0 if s < -1.0 else s)
+    return math.asin(s) * _RAD2DEG
+
+
+def quat_y_reading(y: float) -> float:
+    """The authors' pitch "degrees": ``imu.orientation.y * 180 / 3.14``."""
+    return y * _CODE_SCALE
+
+
+class Physics(dm_mujoco.Physics):
+    """Physics of the balance robot, with named accessors (all read by name)."""
+
+    def orientation(self) -> np.ndarray:
+        """Chassis orientation quaternion (w, x, y, z), as the IMU reports it."""
+        return self.named.data.qpos["root"][3:7].copy()
+
+    def pitch(self) -> float:
+        """True chassis pitch, degrees (positive: top leans forward, +x)."""
+        return true_pitch_deg(*self.named.data.qpos["root"][3:7])
+
+    def pitch_quat_y(self) -> float:
+        """Pitch as the authors' code read it: quaternion y * 180 / 3.14."""
+        return quat_y_reading(float(self.named.data.qpos["root"][5]))
+
+    def pitch_reading(self, reading: str) -> float:
+        """Pitch in the scenario's reading: ``true`` or ``quat_y``."""
+        return self.pitch() if reading == "true" else self.pitch_quat_y()
+
+    def pitch_rate(self) -> float:
+        """Chassis angular velocity about its own y axis, degrees/s (the gyro's y)."""
+        return float(self.named.data.qvel["root"][4]) * _RAD2DEG
+
+    def wheel_speeds(self) -> np.ndarray:
+        """Wheel joint speeds (left, right) relative to the chassis, rad/s."""
+        return np.array(
+            [self.named.data.qvel["left_wheel"][0], self.named.data.qvel["right_wheel"][0]]
+        )
+
+    def base_speed(self) -> float:
+        """Forward speed of the chassis origin along its heading, m/s."""
+        xmat = self.named.data.xmat["chassis"].reshape(3, 3)
+        heading = xmat[:, 0].copy()
+        heading[2] = 0.0
+        norm = np.linalg.norm(heading)
+        vel = self.named.data.qvel["root"][:3]  # world-frame linear velocity
+        return float(vel @ heading / norm) if norm > 0 else 0.0
+
+    def wheel_slip(self) -> np.ndarray:
+        """Rim speed minus axle ground speed per wheel (left, right), m/s; 0 = rolling."""
+        spin = self.wheel_speeds() + self.named.data.qvel["root"][4]
+        return spin * model.WHEEL_RADIUS - self.base_speed()
+
+    def command(self) -> np.ndarray:
+        """Current servo targets as wheel surface speeds (left, right), m/s."""
+        return self.named.data.ctrl[["left_wheel", "right_wheel"]] * model.WHEEL_RADIUS
+
+    def set_pitch(self, pitch_deg: float) -> None:
+        """Places the robot at rest, pitched about its axle, wheels on the floor."""
+        theta = math.radians(pitch_deg)
+        qpos = self.named.data.qpos
+        qpos[:] = 0.0
+        axle = np.array(
+            [
+                0.5 * (model.LEFT_WHEEL_POS[0] + model.RIGHT_WHEEL_POS[0]),
+                0.0,
+                model.LEFT_WHEEL_POS[2] - model.CHASSIS_ABOVE_FOOTPRINT,
+            ]
+        )
+        c, s = math.cos(theta), math.sin(theta)
+        rot_y = np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+        # Axle at (0, 0, r - static sink) in the world; chassis origin placed around it.
+        sink = 9.81 * model.WHEEL_LOAD / model.CONTACT_KP
+        origin = np.array([0.0, 0.0, model.WHEEL_RADIUS - sink]) - rot_y @ axle
+        qpos["root"][:3] = origin
+        qpos["root"][3:7] = [math.cos(theta / 2), 0.0, math.sin(theta / 2), 0.0]
+        self.named.data.qvel[:] = 0.0
+        self.named.data.ctrl[:] = 0.0
+
+
+class Balance(base.Task):
+    """Keep the pitch reading inside the limit; reward 1 per iteration inside it."""
+
+    def __init__(self, scenario: Scenario, random=None):
+        """Initializes the task for a scenario; ``random`` seeds the initial tilt."""
+        self.scenario = scenario
+        self._next_update = 0.0
+        super().__init__(random=random)
+
+    def initialize_episode(self, physics: Physics) -> None:
+        """Resets to rest at a tilt drawn uniformly from +-init_tilt degrees."""
+        tilt = self.random.uniform(-self.scenario.init_tilt, self.scenario.init_tilt)
+        with physics.reset_context():
+            physics.set_pitch(tilt)
+        self._next_update = 0.0
+        super().initialize_episode(physics)
+
+    def action_spec(self, physics: Physics) -> specs.BoundedArray:
+        """The wheel command v, m/s."""
+        return specs.BoundedArray(
+            (1,), np.float64, -MAX_COMMAND, MAX_COMMAND, name="wheel_velocity_command"
+        )
+
+    def apply_command(self, physics: Physics, v: float) -> None:
+        """Sets both servo targets to v / r, honouring the plugin's command hold."""
+        hold = self.scenario.command_hold
+        t = physics.data.time
+        if hold > 0.0:
+            if t + 1e-9 < self._next_update:
+                return
+            self._next_update += hold
+        v = MAX_COMMAND if v > MAX_COMMAND else (-MAX_COMMAND if v < -MAX_COMMAND else v)
+        target = v / model.WHEEL_RADIUS
+        physics.data.ctrl[0] = target
+        physics.data.ctrl[1] = target
+
+    def before_step(self, action, physics: Physics) -> None:
+        """Passes the command to the wheel servos."""
+        value = float(np.asarray(action, dtype=np.float64).reshape(-1)[0])
+        if not math.isfinite(value):
+            raise ValueError(f"action 'wheel_velocity_command' must be finite, got {value}")
+        self.apply_command(physics, value)
+
+    def pitch_reading(self, physics: Physics) -> float:
+        """The agent's pitch in this scenario's reading."""
+        return physics.pitch_reading(self.scenario.pitch_reading)
+
+    def in_limit(self, physics: Physics) -> bool:
+        """True while ``|pitch reading| < pitch_limit``."""
+        return abs(self.pitch_reading(physics)) < self.scenario.pitch_limit
+
+    def get_observation(self, physics: Physics) -> collections.OrderedDict:
+        """Pitch reading, pitch rate, wheel speeds and the IMU quaternion."""
+        obs = collections.OrderedDict()
+        obs["pitch"] = np.array([self.pitch_reading(physics)])
+        obs["pitch_rate"] = np.array([physics.pitch_rate()])
+        obs["wheel_speed"] = physics.wheel_speeds()
+        obs["orientation"] = physics.orientation()
+        return obs
+
+    def observation_spec(self, physics: Physics) -> collections.OrderedDict:
+        """Specs of :meth:`get_observation`."""
+        return collections.OrderedDict(
+            pitch=specs.Array((1,), np.float64, name="pitch"),
+            pitch_rate=specs.Array((1,), np.float64, name="pitch_rate"),
+            wheel_speed=specs.Array((2,), np.float64, name="wheel_speed"),
+            orientation=specs.Array((4,), np.float64, name="orientation"),
+        )
+
+    def get_reward(self, physics: Physics) -> float:
+        """1 inside the limit, 0 on the iteration that leaves it."""
+        return 1.0 if self.in_limit(physics) else 0.0
+
+    def get_termination(self, physics: Physics):
+        """Discount 0 once the pitch leaves the limit, else None (continue)."""
+        return None if self.in_limit(physics) else 0.0
+
+
+class BalanceEnvironment(control.Environment):
+    """``control.Environment`` for the balance task with an iteration cap and a fast path.
+
+    ``fast=True`` (default): :meth:`step` advances MuJoCo once per iteration with
+    ``mj_step(nstep=control_period)`` and reads pitch from ``qpos``. ``fast=False``:
+    dm_control's own ``Environment.step`` (for comparison and the benchmark).
+    """
+
+    def __init__(self, physics: Physics, task: Balance, fast: bool = True):
+        """Wraps physics and task; the iteration cap is the scenario's max_iterations."""
+        scenario = task.scenario
+        super().__init__(
+            physics, task, n_sub_steps=scenario.control_period, time_limit=float("inf")
+        )
+        self._step_limit = scenario.max_iterations
+        self.scenario = scenario
+        self.fast = fast
+        self._model_ptr = physics.model.ptr
+        self._data_ptr = physics.data.ptr
+        self._qpos = physics.data.qpos
+        self._qadr = int(physics.model.jnt_qposadr[physics.model.name2id("root", "joint")])
+        self._quat_y = scenario.pitch_reading == "quat_y"
+        self._limit = scenario.pitch_limit
+        self._nstep = scenario.control_period
+        self._iteration = 0
+
+    # --- the allocation-free core -------------------------------------------------------
+    def reset_reading(self) -> float:
+        """Starts a new episode and returns the first pitch reading (a float)."""
+        self.reset()
+        self._iteration = 0
+        return self.reading()
+
+    def reading(self) -> float:
+        """Current pitch in the scenario's reading, from ``qpos`` (always current)."""
+        q = self._qpos
+        a = self._qadr
+        if self._quat_y:
+            return float(q[a + 5]) * _CODE_SCALE
+        return true_pitch_deg(float(q[a + 3]), float(q[a + 4]), float(q[a + 5]), float(q[a + 6]))
+
+    def advance(self, v: float) -> tuple[float, bool, bool]:
+        """One iteration at command ``v`` m/s: returns (reading, left_limit, truncated).
+
+        This is :meth:`step` without the ``TimeStep``: the training loops call it.
+        """
+        self._task.apply_command(self._physics, v)
+        mujoco.mj_step(self._model_ptr, self._data_ptr, self._nstep)
+        self._iteration += 1
+        r = self.reading()
+        out = not (-self._limit < r < self._limit)
+        return r, out, (not out) and self._iteration >= self._step_limit
+
+    # --- dm_env ----------------------------------------------------------------------------
+    def reset(self) -> dm_env.TimeStep:
+        """Starts a new episode (dm_env contract)."""
+        self._iteration = 0
+        return super().reset()
+
+    def step(self, action) -> dm_env.TimeStep:
+        """Advances one iteration (dm_env contract); fast path unless ``fast=False``."""
+        if not self.fast:
+            ts = super().step(action)
+            self._iteration = self._step_count
+            return ts
+        if self._reset_next_step:
+            return self.reset()
+        value = float(np.asarray(action, dtype=np.float64).reshape(-1)[0])
+        if not math.isfinite(value):
+            raise ValueError(f"action 'wheel_velocity_command' must be finite, got {value}")
+        r, out, truncated = self.advance(value)
+        self._step_count = self._iteration
+        obs = collections.OrderedDict()
+        obs["pitch"] = np.array([r])
+        qvel = self._physics.data.qvel
+        obs["pitch_rate"] = np.array([qvel[4] * _RAD2DEG])
+        obs["wheel_speed"] = qvel[6:8].copy()
+        obs["orientation"] = self._qpos[self._qadr + 3 : self._qadr + 7].copy()
+        if out:
+            self._reset_next_step = True
+            return dm_env.TimeStep(dm_env.StepType.LAST, 0.0, 0.0, obs)
+        if truncated:
+            self._reset_next_step = True
+            return dm_env.TimeStep(dm_env.StepType.LAST, 1.0, 1.0, obs)
+        return dm_env.TimeStep(dm_env.StepType.MID, 1.0, 1.0, obs)
+
+    @property
+    def iteration(self) -> int:
+        """Iterations taken in the current episode."""
+        return self._iteration
+
+
+def make_physics(scenario: Scenario) -> Physics:
+    """Compiles the robot model for a scenario."""
+    return Physics.from_xml_string(model.robot_xml(scenario.model_params))
+
+
+def load(
+    scenario: str | Scenario = "paper",
+    seed: int | np.random.RandomState | None = None,
+    fast: bool = True,
+    **overrides,
+) -> BalanceEnvironment:
+    """Suite-style loader: the balance task for a scenario, overrides by field name.
+
+    Args:
+        scenario: a registered name (``paper``, ``original-code``, ``learnable``) or a
+            :class:`~replication.scenarios.Scenario`.
+        seed: seeds the task's ``random`` (the initial tilt), the only randomness.
+        fast: use the fast stepping path (same trajectories, less overhead).
+        **overrides: any :class:`Scenario` field by name, e.g. ``control_period=10``.
+
+    Raises:
+        ScenarioError: unknown scenario or field, or a value outside its range, before
+            anything is compiled or simulated.
+    """
+    sc = get(scenario, **overrides)
+    if seed is not None and not isinstance(seed, (int, np.integer, np.random.RandomState)):
+        raise ScenarioError(f"seed must be an int, a RandomState or None, got {seed!r}")
+    physics = make_physics(sc)
+    task = Balance(sc, random=seed)
+    return BalanceEnvironment(physics, task, fast=fast)
