@@ -1,0 +1,754 @@
+"""The paper's learners: tabular Q-learning (Algorithm 1) and DQN (Algorithm 2, torch).
+
+Each agent has a frozen, typed config whose defaults are the paper's values (or, where
+the paper is silent, the authors' code's), with the source in each field's docstring,
+and an episode method that :func:`replication.train.train` calls. The greedy policies
+share the call shape of the classical controllers (:class:`replication.rollout.Policy`).
+
+Algorithm 1 as printed, and how it is read here:
+
+* reward 1 for an iteration that stays inside the limit, bootstrapped with
+  ``gamma * max Q(s', .)``;
+* leaving the limit: if the episode's total reward so far is ``<= target``, reward =
+  ``penalty`` (-100) and Q(s, a) is updated toward it with no bootstrap (the episode
+  ends, as in Algorithm 2's ``Q_pred <- reward``); otherwise ("Passed") no update;
+* the update rule is selectable: ``watkins`` ``Q <- Q + alpha (target - Q)`` or
+  ``paper`` ``Q <- Q + alpha target``, Eq. (1) exactly as printed (it has no fixed point
+  and grows without bound; runs whose values overflow are reported as diverged);
+* the policy pi is a table initialised with random actions ("random actions were
+  specified for every state in the policy"); after each update pi(s) becomes the
+  arg-max of Q(s, .), an incumbent action keeping ties.
+"""
+
+from __future__ import annotations
+
+import bisect
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+from torch import nn
+
+#: The paper's 10 wheel velocities (written m/s in the paper; the command of the drive).
+PAPER_ACTIONS: tuple[float, ...] = (
+    -200.0,
+    -100.0,
+    -50.0,
+    -25.0,
+    -10.0,
+    10.0,
+    25.0,
+    50.0,
+    100.0,
+    200.0,
+)
+
+UPDATE_RULES = ("watkins", "paper")
+EPSILON_SCHEDULES = ("authors", "episode", "linear")
+DQN_TARGETS = ("authors", "standard")
+DQN_LOSSES = ("l1", "huber", "mse")
+
+
+class ConfigError(ValueError):
+    """An agent hyperparameter outside its allowed values."""
+
+
+def _require(ok: bool, name: str, value, allowed: str) -> None:
+    if not ok:
+        raise ConfigError(f"agent field {name!r} is {value!r}; allowed: {allowed}")
+
+
+def _finite(x) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
+
+
+@dataclass(frozen=True)
+class Exploration:
+    """epsilon-greedy exploration.
+
+    ``authors`` (default): epsilon starts at ``start`` and is multiplied by ``decay``
+    (0.999) each time a random action is taken -- the authors' DQN notebook; the paper
+    gives neither value nor schedule. ``episode``: ``max(minimum, start *
+    episode_decay**episode)``. ``linear``: from ``start`` to ``minimum`` over the first
+    ``linear_fraction`` of the episodes.
+    """
+
+    schedule: str = "authors"
+    """``authors``, ``episode`` or ``linear``."""
+    start: float = 1.0
+    """Initial epsilon (authors' notebook: 1)."""
+    decay: float = 0.999
+    """Per-random-action factor for ``authors`` (notebook: 0.999)."""
+    episode_decay: float = 0.995
+    """Per-episode factor for ``episode``."""
+    minimum: float = 0.01
+    """Floor for ``episode`` and end value for ``linear`` (``authors`` has no floor)."""
+    linear_fraction: float = 0.5
+    """Fraction of the episodes over which ``linear`` anneals."""
+
+    def __post_init__(self) -> None:
+        _require(
+            self.schedule in EPSILON_SCHEDULES,
+            "exploration.schedule",
+            self.schedule,
+            ", ".join(EPSILON_SCHEDULES),
+        )
+        for name in ("start", "decay", "episode_decay", "minimum", "linear_fraction"):
+            v = getattr(self, name)
+            _require(_finite(v) and 0.0 <= v <= 1.0, f"exploration.{name}", v, "a number in [0, 1]")
+
+    def episode_start(self, episode: int, episodes: int, current: float) -> float:
+        """Epsilon at the start of ``episode`` (0-based) of ``episodes``."""
+        if self.schedule == "authors":
+            return current
+        if self.schedule == "episode":
+            return max(self.minimum, self.start * self.episode_decay**episode)
+        span = max(1.0, self.linear_fraction * episodes)
+        frac = min(1.0, episode / span)
+        return self.start + (self.minimum - self.start) * frac
+
+    @property
+    def per_random_action(self) -> float:
+        """Factor applied to epsilon after each random action (1 unless ``authors``)."""
+        return self.decay if self.schedule == "authors" else 1.0
+
+
+def _check_common(alpha, gamma, penalty, actions) -> None:
+    _require(_finite(alpha) and 0.0 < alpha <= 1.0, "alpha", alpha, "a number in (0, 1]")
+    _require(_finite(gamma) and 0.0 <= gamma <= 1.0, "gamma", gamma, "a number in [0, 1]")
+    _require(_finite(penalty), "penalty", penalty, "a finite number")
+    _require(
+        len(actions) >= 2 and all(_finite(a) for a in actions),
+        "actions",
+        actions,
+        "two or more finite velocities",
+    )
+
+
+@dataclass(frozen=True)
+class QLearningConfig:
+    """Tabular Q-learning, Algorithm 1. Defaults: the paper's (Section IV-A)."""
+
+    alpha: float = 0.8
+    """Learning rate; the paper runs 0.7, 0.65 and 0.8."""
+    gamma: float = 0.999
+    """Discount (paper: 0.999)."""
+    update_rule: str = "watkins"
+    """``watkins`` or ``paper`` (Eq. 1 as printed, no -Q term). The paper's Eq. (1) has
+    no fixed point and diverges in every run measured (see the report); Watkins' rule,
+    which the paper cites, is the working default."""
+    penalty: float = -100.0
+    """Reward on leaving the limit (paper: -100)."""
+    target: float | None = None
+    """Algorithm 1's ``Target``: no penalty once the episode's total reward exceeds it.
+    Not stated in the paper; ``None`` means the iteration cap (the penalty always applies)."""
+    pitch_bins: int = 20
+    """Number of pitch bins (paper: 20)."""
+    pitch_range: float = 10.0
+    """Bins span ``[-pitch_range, +pitch_range]`` degrees of the reading (paper: +-10).
+    Readings outside fall in the edge bins (the paper does not say)."""
+    rate_edges: tuple[float, ...] = ()
+    """Optional pitch-rate bin edges in deg/s (off by default, the paper's state is
+    pitch only); e.g. ``(-100, -30, -10, 0, 10, 30, 100)`` gives 8 rate bins."""
+    actions: tuple[float, ...] = PAPER_ACTIONS
+    """Wheel velocities, m/s (paper's 10)."""
+    exploration: Exploration = field(default_factory=Exploration)
+    """epsilon-greedy schedule (the authors' by default)."""
+
+    kind = "qlearning"
+
+    def __post_init__(self) -> None:
+        _check_common(self.alpha, self.gamma, self.penalty, self.actions)
+        _require(
+            self.update_rule in UPDATE_RULES,
+            "update_rule",
+            self.update_rule,
+            ", ".join(UPDATE_RULES),
+        )
+        _require(
+            isinstance(self.pitch_bins, int) and self.pitch_bins >= 2,
+            "pitch_bins",
+            self.pitch_bins,
+            "an integer >= 2",
+        )
+        _require(
+            _finite(self.pitch_range) and self.pitch_range > 0,
+            "pitch_range",
+            self.pitch_range,
+            "a positive number",
+        )
+        edges = list(self.rate_edges)
+        _require(
+            all(_finite(e) for e in edges) and edges == sorted(set(edges)),
+            "rate_edges",
+            self.rate_edges,
+            "strictly increasing finite numbers",
+        )
+        _require(
+            self.target is None or _finite(self.target), "target", self.target, "None or a number"
+        )
+
+    @property
+    def n_states(self) -> int:
+        """Size of the discrete state space."""
+        return self.pitch_bins * (len(self.rate_edges) + 1)
+
+
+class Discretiser:
+    """The paper's pitch bins (optionally times pitch-rate bins).
+
+    Pitch bin ``i`` covers ``[lo + i w, lo + (i + 1) w)`` with ``lo = -pitch_range`` and
+    ``w = 2 pitch_range / pitch_bins`` (1 degree for the paper's 20 bins over +-10);
+    readings below ``lo`` go to bin 0 and at or above ``+pitch_range`` to the last bin.
+    Rate bin ``j`` is ``bisect_right(rate_edges, rate)``. State = ``i * n_rate + j``.
+    """
+
+    def __init__(self, cfg: QLearningConfig):
+        self.n_pitch = cfg.pitch_bins
+        self.lo = -cfg.pitch_range
+        self.inv_width = cfg.pitch_bins / (2.0 * cfg.pitch_range)
+        self.rate_edges = list(cfg.rate_edges)
+        self.n_rate = len(self.rate_edges) + 1
+
+    def pitch_bin(self, x: float) -> int:
+        """Bin of a pitch reading."""
+        i = int(math.floor((x - self.lo) * self.inv_width))
+        return 0 if i < 0 else (self.n_pitch - 1 if i >= self.n_pitch else i)
+
+    def __call__(self, x: float, rate: float = 0.0) -> int:
+        """State index of (pitch reading, pitch rate)."""
+        i = self.pitch_bin(x)
+        if self.n_rate == 1:
+            return i
+        return i * self.n_rate + bisect.bisect_right(self.rate_edges, rate)
+
+
+class QLearningAgent:
+    """Tabular Q-learning with the paper's discretiser, actions and penalty."""
+
+    def __init__(self, cfg: QLearningConfig, rng: np.random.Generator, max_iterations: int):
+        self.cfg = cfg
+        self.rng = rng
+        self.disc = Discretiser(cfg)
+        n_s, n_a = cfg.n_states, len(cfg.actions)
+        self.q = [[0.0] * n_a for _ in range(n_s)]
+        self.pi = rng.integers(0, n_a, n_s).tolist()
+        self.epsilon = cfg.exploration.start
+        self.target = float(max_iterations if cfg.target is None else cfg.target)
+        self.loss = float("nan")
+
+    # --- the update, exactly as Algorithm 1 reads -----------------------------------
+    def update(self, s: int, a: int, reward: float, s_next: int | None) -> None:
+        """One update of Q(s, a); ``s_next=None`` is the terminal (penalty) update."""
+        row = self.q[s]
+        target = (
+            reward if s_next is None else reward + self.cfg.gamma * self.q[s_next][self.pi[s_next]]
+        )
+        old = row[a]
+        if self.cfg.update_rule == "watkins":
+            row[a] = old + self.cfg.alpha * (target - old)
+        else:
+            row[a] = old + self.cfg.alpha * target
+        self._repair_policy(s, a, old)
+
+    def _repair_policy(self, s: int, a: int, old: float) -> None:
+        row, best = self.q[s], self.pi[s]
+        if a == best:
+            if row[a] < old:
+                m = max(row)
+                if row[best] < m:
+                    self.pi[s] = row.index(m)
+        elif row[a] > row[best]:
+            self.pi[s] = a
+
+    def greedy(self, s: int) -> int:
+        """The policy's action in state ``s``."""
+        return self.pi[s]
+
+    def run_episode(self, e, episode: int, episodes: int) -> tuple[int, bool, bool]:
+        """One training episode on environment ``e``; returns (length, terminated, truncated).
+
+        The loop is written for speed (local bindings, pre-drawn random numbers, the
+        policy table instead of an arg-max per step) and is equivalent to calling
+        :meth:`update` step by step (``tests/test_agents.py`` checks it).
+        """
+        cfg = self.cfg
+        self.epsilon = cfg.exploration.episode_start(episode, episodes, self.epsilon)
+        n = e.scenario.max_iterations
+        u = self.rng.random(n).tolist()
+        ra = self.rng.integers(0, len(cfg.actions), n).tolist()
+        eps, shrink = self.epsilon, cfg.exploration.per_random_action
+        q, pi, V = self.q, self.pi, cfg.actions
+        alpha, gamma, pen, target = cfg.alpha, cfg.gamma, cfg.penalty, self.target
+        watkins = cfg.update_rule == "watkins"
+        disc = self.disc
+        use_rate = disc.n_rate > 1
+        lo, inv_w, top = disc.lo, disc.inv_width, disc.n_pitch - 1
+        floor = math.floor
+        advance = e.advance
+        qvel = e.physics.data.qvel
+        x = e.reset_reading()
+        s = disc(x, qvel[4] * 57.29577951308232) if use_rate else _bin(x, lo, inv_w, top, floor)
+        total = 0.0
+        length = 0
+        terminated = truncated = False
+        for i in range(n):
+            if u[i] <= eps:
+                a = ra[i]
+                eps *= shrink
+            else:
+                a = pi[s]
+            x, out, truncated = advance(V[a])
+            length += 1
+            row = q[s]
+            old = row[a]
+            if out:
+                terminated = True
+                if total <= target:
+                    row[a] = old + alpha * (pen - old) if watkins else old + alpha * pen
+                    self._repair_policy(s, a, old)
+                break
+            total += 1.0
+            s2 = (
+                disc(x, qvel[4] * 57.29577951308232) if use_rate else _bin(x, lo, inv_w, top, floor)
+            )
+            tgt = 1.0 + gamma * q[s2][pi[s2]]
+            row[a] = old + alpha * (tgt - old) if watkins else old + alpha * tgt
+            best = pi[s]
+            if a == best:
+                if row[a] < old:
+                    self._repair_policy(s, a, old)
+            elif row[a] > row[best]:
+                pi[s] = a
+            s = s2
+            if truncated:
+                break
+        self.epsilon = eps
+        return length, terminated, truncated
+
+    def is_finite(self) -> bool:
+        """False once any Q value has overflowed or become NaN."""
+        return bool(np.isfinite(np.asarray(self.q)).all())
+
+    def state_dict(self) -> dict[str, np.ndarray]:
+        """Q table (states x actions), policy table and epsilon, as arrays."""
+        return {
+            "q": np.asarray(self.q, dtype=np.float64),
+            "pi": np.asarray(self.pi, dtype=np.int64),
+            "epsilon": np.asarray(self.epsilon),
+        }
+
+    def policy(self) -> GreedyQTable:
+        """The greedy policy, in the controllers' call shape."""
+        return GreedyQTable(self.cfg, self.state_dict()["q"])
+
+
+def _bin(x: float, lo: float, inv_w: float, top: int, floor) -> int:
+    i = int(floor((x - lo) * inv_w))
+    return 0 if i < 0 else (top if i > top else i)
+
+
+class GreedyQTable:
+    """Greedy policy of a Q table (arg-max, first maximum), as a controller."""
+
+    def __init__(self, cfg: QLearningConfig, q: np.ndarray):
+        self.cfg = cfg
+        self.q = np.asarray(q, dtype=np.float64)
+        self.disc = Discretiser(cfg)
+        self.name = f"Q-learning (alpha {cfg.alpha})"
+
+    def reset(self) -> None:
+        """Stateless."""
+
+    def _state(self, e) -> int:
+        return self.disc(e.reading(), e.physics.pitch_rate())
+
+    def q_values(self, e) -> np.ndarray:
+        """Q(s, .) of the current state."""
+        return self.q[self._state(e)].copy()
+
+    def __call__(self, e) -> float:
+        return self.cfg.actions[int(np.argmax(self.q[self._state(e)]))]
+
+
+# ======================================================================================
+# DQN
+# ======================================================================================
+
+
+@dataclass(frozen=True)
+class DQNConfig:
+    """DQN as the authors' notebook ran it (``SelfBalanceDeepRLQ.ipynb``), with the
+    standard options beside it. Defaults: paper / notebook values."""
+
+    hidden: tuple[int, ...] = (20, 20)
+    """Hidden ReLU widths (paper run 1: 2 x 20; run 2 and notebook: 2 x 40)."""
+    alpha: float = 0.65
+    """The alpha of the blended target (paper run 1: 0.65, 0.7, 0.8; notebook 0.7)."""
+    gamma: float = 0.999
+    """Discount (paper run 1: 0.999; run 2 and notebook: 0.9)."""
+    lr: float = 0.01
+    """Adam learning rate (notebook: 0.01)."""
+    loss: str = "l1"
+    """``l1`` (notebook: mean absolute error; paper: "abs"), ``huber`` or ``mse``."""
+    target_rule: str = "authors"
+    """``authors``: Q[a] <- Q(s)[a] + alpha r at the penalty, else Q(s)[a] + alpha (r +
+    gamma max Q(s')), no -Q term (notebook). ``standard``: r (terminal) or r + gamma max
+    Q_target(s')."""
+    target_update: int = 0
+    """Episodes between target-network copies; 0 = no target network (notebook)."""
+    memory: int = 1000
+    """Replay capacity (notebook deque of 1000)."""
+    prefill: int = 1000
+    """Random-action steps stored before training (notebook: 1000)."""
+    batch: int = 100
+    """Minibatch size (notebook: 100)."""
+    updates_per_episode: int = 1
+    """Minibatches drawn at the end of each episode (notebook: one ``fit`` on one batch)."""
+    fit_batch: int = 32
+    """Keras ``fit`` splits a drawn minibatch into chunks of this size, one optimiser step
+    each: the notebook's ``fit`` of 100 samples with Keras' default ``batch_size`` 32 is
+    4 Adam steps (32, 32, 32, 4). Set to ``batch`` for one step per minibatch."""
+    updates_per_step: int = 0
+    """Extra optimiser steps after every iteration (standard DQN: 1; notebook: 0)."""
+    penalty: float = -100.0
+    """Reward on leaving the limit (paper: -100)."""
+    target: float | None = None
+    """Algorithm 2's ``Target`` (see :class:`QLearningConfig`)."""
+    actions: tuple[float, ...] = PAPER_ACTIONS
+    """Wheel velocities, m/s (paper's 10)."""
+    exploration: Exploration = field(default_factory=Exploration)
+    """epsilon-greedy schedule (the notebook's by default)."""
+
+    kind = "dqn"
+
+    def __post_init__(self) -> None:
+        _check_common(self.alpha, self.gamma, self.penalty, self.actions)
+        _require(
+            len(self.hidden) >= 1 and all(isinstance(h, int) and h >= 1 for h in self.hidden),
+            "hidden",
+            self.hidden,
+            "one or more positive integer widths",
+        )
+        _require(_finite(self.lr) and self.lr > 0, "lr", self.lr, "a positive number")
+        _require(self.loss in DQN_LOSSES, "loss", self.loss, ", ".join(DQN_LOSSES))
+        _require(
+            self.target_rule in DQN_TARGETS, "target_rule", self.target_rule, ", ".join(DQN_TARGETS)
+        )
+        for name in ("memory", "batch", "fit_batch"):
+            v = getattr(self, name)
+            _require(isinstance(v, int) and v >= 1, name, v, "a positive integer")
+        for name in ("prefill", "target_update", "updates_per_episode", "updates_per_step"):
+            v = getattr(self, name)
+            _require(isinstance(v, int) and v >= 0, name, v, "an integer >= 0")
+        _require(self.batch <= self.memory, "batch", self.batch, f"at most memory ({self.memory})")
+        _require(
+            self.target is None or _finite(self.target), "target", self.target, "None or a number"
+        )
+
+
+class QNetwork(nn.Module):
+    """Pitch in, ReLU hidden layers, one linear Q value per action out."""
+
+    def __init__(self, hidden: tuple[int, ...], n_actions: int):
+        super().__init__()
+        layers: list[nn.Module] = []
+        width = 1
+        for h in hidden:
+            layers += [nn.Linear(width, h), nn.ReLU()]
+            width = h
+        layers.append(nn.Linear(width, n_actions))
+        self.net = nn.Sequential(*layers)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """Q values, shape (batch, actions), of pitch readings of shape (batch, 1)."""
+        return self.net(x)
+
+
+def numpy_weights(net: QNetwork) -> list[tuple[np.ndarray, np.ndarray]]:
+    """(W, b) per linear layer as float64 arrays."""
+    return [
+        (m.weight.detach().double().numpy().copy(), m.bias.detach().double().numpy().copy())
+        for m in net.net
+        if isinstance(m, nn.Linear)
+    ]
+
+
+def numpy_forward(weights, x: np.ndarray) -> np.ndarray:
+    """Q values of readings ``x`` (shape (n,)) with numpy, shape (n, actions)."""
+    h = np.asarray(x, dtype=np.float64).reshape(-1, 1)
+    for i, (w, b) in enumerate(weights):
+        h = h @ w.T + b
+        if i < len(weights) - 1:
+            h = np.maximum(h, 0.0)
+    return h
+
+
+def greedy_segments(weights, lo: float, hi: float) -> tuple[list[float], list[int]]:
+    """The exact greedy action of a 1-input ReLU network on ``[lo, hi]`` as segments.
+
+    A ReLU network of one input is piecewise linear, so its arg-max is constant between
+    the kinks of its hidden units and the crossings of its output lines. Candidate cut
+    points are collected layer by layer (each layer's pre-activations are linear in x
+    between the previous cut points); the arg-max is then evaluated with
+    :func:`numpy_forward` at the midpoint of each piece. Returns ``(cuts, actions)``:
+    the action for x is ``actions[bisect_right(cuts, x)]``; outside ``[lo, hi]`` the edge
+    pieces extend. Equal to the arg-max of :func:`numpy_forward` except within rounding
+    distance of a cut (``tests/test_agents.py``).
+    """
+    cuts = np.array([lo, hi])
+    for depth in range(len(weights)):
+        # Pre-activations of layer ``depth`` are linear on each piece: slope and offset
+        # from the two ends, zero crossings inside become new cuts.
+        mids = 0.5 * (cuts[:-1] + cuts[1:])
+        pre = _preactivations(weights, depth, np.concatenate([cuts[:-1], cuts[1:]]))
+        n = len(mids)
+        left, right = pre[:n], pre[n:]
+        a, b = cuts[:-1, None], cuts[1:, None]
+        slope = (right - left) / np.where(b - a > 0, b - a, 1.0)
+        new = []
+        if depth < len(weights) - 1:
+            with np.errstate(divide="ignore", invalid="ignore"):
+                root = a - left / slope
+            ok = np.isfinite(root) & (root > a) & (root < b)
+            new.append(root[ok])
+        else:
+            # Output lines: pairwise crossings within each piece.
+            k = left.shape[1]
+            i, j = np.triu_indices(k, 1)
+            dl = left[:, i] - left[:, j]
+            ds = slope[:, i] - slope[:, j]
+            with np.errstate(divide="ignore", invalid="ignore"):
+                root = a - dl / ds
+            ok = np.isfinite(root) & (root > a) & (root < b)
+            new.append(root[ok])
+        cuts = np.unique(np.concatenate([cuts, *new]))
+    mids = 0.5 * (cuts[:-1] + cuts[1:])
+    act = np.argmax(numpy_forward(weights, mids), axis=1)
+    keep = np.flatnonzero(np.diff(act)) + 1  # merge equal neighbours
+    return cuts[keep].tolist(), act[np.concatenate([[0], keep])].tolist()
+
+
+def _preactivations(weights, depth: int, x: np.ndarray) -> np.ndarray:
+    h = np.asarray(x, dtype=np.float64).reshape(-1, 1)
+    for i, (w, b) in enumerate(weights[: depth + 1]):
+        h = h @ w.T + b
+        if i < depth:
+            h = np.maximum(h, 0.0)
+    return h
+
+
+class Replay:
+    """Fixed-capacity ring buffer of (s, a, r, s', done) as preallocated arrays."""
+
+    def __init__(self, capacity: int):
+        self.capacity = capacity
+        self.s = np.zeros(capacity)
+        self.a = np.zeros(capacity, dtype=np.int64)
+        self.r = np.zeros(capacity)
+        self.s2 = np.zeros(capacity)
+        self.done = np.zeros(capacity, dtype=bool)
+        self.size = 0
+        self.pos = 0
+
+    def add(self, s: float, a: int, r: float, s2: float, done: bool) -> None:
+        """Stores one experience, overwriting the oldest when full (a deque of maxlen)."""
+        p = self.pos
+        self.s[p] = s
+        self.a[p] = a
+        self.r[p] = r
+        self.s2[p] = s2
+        self.done[p] = done
+        self.pos = (p + 1) % self.capacity
+        if self.size < self.capacity:
+            self.size += 1
+
+    def sample(self, rng: np.random.Generator, n: int) -> np.ndarray:
+        """Indices of ``n`` distinct stored experiences (``random.sample`` semantics)."""
+        return rng.choice(self.size, size=n, replace=False)
+
+
+class DQNAgent:
+    """DQN with the authors' recipe by default; greedy actions from exact segments."""
+
+    def __init__(self, cfg: DQNConfig, rng: np.random.Generator, max_iterations: int, limit: float):
+        self.cfg = cfg
+        self.rng = rng
+        self.net = QNetwork(cfg.hidden, len(cfg.actions)).double()
+        self.target_net = (
+            QNetwork(cfg.hidden, len(cfg.actions)).double() if cfg.target_update else None
+        )
+        if self.target_net is not None:
+            self.target_net.load_state_dict(self.net.state_dict())
+        self.opt = torch.optim.Adam(self.net.parameters(), lr=cfg.lr)
+        self.loss_fn = {"l1": nn.L1Loss(), "huber": nn.SmoothL1Loss(), "mse": nn.MSELoss()}[
+            cfg.loss
+        ]
+        self.memory = Replay(cfg.memory)
+        self.epsilon = cfg.exploration.start
+        self.target = float(max_iterations if cfg.target is None else cfg.target)
+        self.limit = limit
+        self.loss = float("nan")
+        self._refresh_policy()
+
+    def _refresh_policy(self) -> None:
+        self.weights = numpy_weights(self.net)
+        self.cuts, self.acts = greedy_segments(self.weights, -self.limit, self.limit)
+
+    def greedy(self, x: float) -> int:
+        """Greedy action index for reading ``x`` (exact, from the current weights)."""
+        return self.acts[bisect.bisect_right(self.cuts, x)]
+
+    def prefill(self, e) -> None:
+        """Stores ``cfg.prefill`` random-action steps, as the notebook did before training."""
+        n_a = len(self.cfg.actions)
+        x = e.reset_reading()
+        for _ in range(self.cfg.prefill):
+            a = int(self.rng.integers(n_a))
+            x2, out, trunc = e.advance(self.cfg.actions[a])
+            self.memory.add(x, a, self.cfg.penalty if out else 1.0, x2, out)
+            x = e.reset_reading() if (out or trunc) else x2
+
+    def run_episode(self, e, episode: int, episodes: int) -> tuple[int, bool, bool]:
+        """One episode of Algorithm 2, then ``updates_per_episode`` optimiser steps."""
+        cfg = self.cfg
+        if episode == 0 and cfg.prefill:
+            self.prefill(e)
+        self.epsilon = cfg.exploration.episode_start(episode, episodes, self.epsilon)
+        n = e.scenario.max_iterations
+        u = self.rng.random(n).tolist()
+        ra = self.rng.integers(0, len(cfg.actions), n).tolist()
+        eps, shrink = self.epsilon, cfg.exploration.per_random_action
+        V, cuts, acts, pen, target = cfg.actions, self.cuts, self.acts, cfg.penalty, self.target
+        bis = bisect.bisect_right
+        add, advance = self.memory.add, e.advance
+        per_step = cfg.updates_per_step
+        x = e.reset_reading()
+        total = 0.0
+        length = 0
+        terminated = truncated = False
+        for i in range(n):
+            if u[i] <= eps:
+                a = ra[i]
+                eps *= shrink
+            else:
+                a = acts[bis(cuts, x)]
+            x2, out, truncated = advance(V[a])
+            length += 1
+            if out:
+                terminated = True
+                if total <= target:
+                    add(x, a, pen, x2, True)
+                break
+            total += 1.0
+            add(x, a, 1.0, x2, False)
+            x = x2
+            if per_step:
+                for _ in range(per_step):
+                    self.train_step()
+                cuts, acts = self.cuts, self.acts
+            if truncated:
+                break
+        self.epsilon = eps
+        for _ in range(cfg.updates_per_episode):
+            self.train_step()
+        if self.target_net is not None and (episode + 1) % cfg.target_update == 0:
+            self.target_net.load_state_dict(self.net.state_dict())
+        return length, terminated, truncated
+
+    def targets(self, idx: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
+        """(inputs, target Q rows) of the stored experiences ``idx`` (Algorithm 2)."""
+        cfg, m = self.cfg, self.memory
+        s = torch.from_numpy(m.s[idx]).unsqueeze(1)
+        s2 = torch.from_numpy(m.s2[idx]).unsqueeze(1)
+        r = torch.from_numpy(m.r[idx])
+        done = torch.from_numpy(m.done[idx])
+        a = torch.from_numpy(m.a[idx])
+        with torch.no_grad():
+            q = self.net(s)
+            boot_net = self.target_net if self.target_net is not None else self.net
+            q_next = boot_net(s2).max(dim=1).values
+            ret = torch.where(done, r, r + cfg.gamma * q_next)
+            rows = torch.arange(len(idx))
+            y = q.clone()
+            if cfg.target_rule == "authors":
+                y[rows, a] = q[rows, a] + cfg.alpha * ret
+            else:
+                y[rows, a] = ret
+        return s, y
+
+    def train_step(self) -> None:
+        """One minibatch (in ``fit_batch`` chunks); refreshes the greedy segments."""
+        if self.memory.size < self.cfg.batch:
+            return
+        idx = self.memory.sample(self.rng, self.cfg.batch)
+        s, y = self.targets(idx)  # targets from the weights before the fit, as Keras does
+        total = 0.0
+        for start in range(0, len(idx), self.cfg.fit_batch):
+            chunk = slice(start, start + self.cfg.fit_batch)
+            self.opt.zero_grad()
+            loss = self.loss_fn(self.net(s[chunk]), y[chunk])
+            loss.backward()
+            self.opt.step()
+            total += float(loss.detach()) * len(s[chunk])
+        self.loss = total / len(idx)
+        if self.is_finite():
+            self._refresh_policy()
+
+    def is_finite(self) -> bool:
+        """False once any weight or the last loss is non-finite."""
+        if not math.isfinite(self.loss) and not math.isnan(self.loss):
+            return False
+        return all(torch.isfinite(p).all() for p in self.net.parameters())
+
+    def state_dict(self) -> dict[str, torch.Tensor]:
+        """The network's state dict (load with ``torch.load(weights_only=True)``)."""
+        return {k: v.detach().clone() for k, v in self.net.state_dict().items()}
+
+    def policy(self) -> GreedyDQN:
+        """The greedy policy, in the controllers' call shape."""
+        return GreedyDQN(self.cfg, self.state_dict())
+
+
+class GreedyDQN:
+    """Greedy policy of a trained Q network, as a controller."""
+
+    def __init__(self, cfg: DQNConfig, state_dict: dict):
+        self.cfg = cfg
+        net = QNetwork(cfg.hidden, len(cfg.actions)).double()
+        net.load_state_dict(state_dict)
+        self.weights = numpy_weights(net)
+        self.name = f"DQN {'x'.join(map(str, cfg.hidden))} (alpha {cfg.alpha}, gamma {cfg.gamma})"
+
+    def reset(self) -> None:
+        """Stateless."""
+
+    def q_values(self, e) -> np.ndarray:
+        """Q(s, .) of the current reading."""
+        return numpy_forward(self.weights, np.array([e.reading()]))[0]
+
+    def __call__(self, e) -> float:
+        return self.cfg.actions[int(np.argmax(self.q_values(e)))]
+
+
+AGENTS = {"qlearning": QLearningConfig, "dqn": DQNConfig}
+
+
+def make_config(kind: str, **fields) -> QLearningConfig | DQNConfig:
+    """An agent config by kind name (``qlearning`` or ``dqn``) and field names."""
+    if kind not in AGENTS:
+        raise ConfigError(f"unknown agent {kind!r}; allowed: {', '.join(AGENTS)}")
+    cls = AGENTS[kind]
+    allowed = set(cls.__dataclass_fields__)
+    unknown = sorted(set(fields) - allowed)
+    if unknown:
+        raise ConfigError(
+            f"unknown {kind} field(s) {unknown}; allowed: {', '.join(sorted(allowed))}"
+        )
+    if isinstance(fields.get("exploration"), dict):
+        fields["exploration"] = Exploration(**fields["exploration"])
+    for name in ("actions", "hidden", "rate_edges"):
+        if name in fields and isinstance(fields[name], list):
+            fields[name] = tuple(fields[name])
+    return cls(**fields)
