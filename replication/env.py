@@ -26,6 +26,7 @@ Both paths give bit-identical trajectories (``tests/test_env.py``).
 from __future__ import annotations
 
 import collections
+import contextlib
 import math
 
 import dm_env
@@ -43,6 +44,8 @@ from replication.scenarios import Scenario, ScenarioError, get
 MAX_COMMAND = 200.0
 _RAD2DEG = 180.0 / math.pi
 _CODE_SCALE = 180.0 / 3.14  # the authors' conversion, with their 3.14
+_DISABLE_ACTUATION = int(mujoco.mjtDisableBit.mjDSBL_ACTUATION)
+_mj_step = mujoco.mj_step
 
 
 def true_pitch_deg(w: float, x: float, y: float, z: float) -> float:
@@ -86,45 +89,149 @@ class Physics(dm_mujoco.Physics):
             [self.named.data.qvel["left_wheel"][0], self.named.data.qvel["right_wheel"][0]]
         )
 
-    def base_speed(self) -> float:
-        """Forward speed of the chassis origin along its heading, m/s."""
-        xmat = self.named.data.xmat["chassis"].reshape(3, 3)
-        heading = xmat[:, 0].copy()
+    def _chassis_rotation(self) -> np.ndarray:
+        """Chassis rotation matrix from ``qpos`` (current even right after ``mj_step``)."""
+        mat = np.empty(9)
+        mujoco.mju_quat2Mat(mat, self.named.data.qpos["root"][3:7])
+        return mat.reshape(3, 3)
+
+    @staticmethod
+    def _heading(rot: np.ndarray) -> np.ndarray:
+        heading = rot[:, 0].copy()
         heading[2] = 0.0
         norm = np.linalg.norm(heading)
+        return heading / norm if norm > 0 else heading
+
+    def base_speed(self) -> float:
+        """Forward speed of the chassis origin along its heading, m/s."""
         vel = self.named.data.qvel["root"][:3]  # world-frame linear velocity
-        return float(vel @ heading / norm) if norm > 0 else 0.0
+        return float(vel @ self._heading(self._chassis_rotation()))
+
+    def axle_speeds(self) -> np.ndarray:
+        """Forward ground speed of each wheel centre (left, right) along the heading, m/s."""
+        rot = self._chassis_rotation()
+        heading = self._heading(rot)
+        qvel = self.named.data.qvel["root"]
+        omega = rot @ qvel[3:6]  # the free joint's angular velocity is in the body frame
+        offsets = rot @ self.named.model.body_pos[["left_wheel", "right_wheel"]].T
+        vel = qvel[:3][:, None] + np.cross(omega, offsets.T).T
+        return heading @ vel
 
     def wheel_slip(self) -> np.ndarray:
         """Rim speed minus axle ground speed per wheel (left, right), m/s; 0 = rolling."""
         spin = self.wheel_speeds() + self.named.data.qvel["root"][4]
-        return spin * model.WHEEL_RADIUS - self.base_speed()
+        return spin * model.WHEEL_RADIUS - self.axle_speeds()
 
     def command(self) -> np.ndarray:
         """Current servo targets as wheel surface speeds (left, right), m/s."""
         return self.named.data.ctrl[["left_wheel", "right_wheel"]] * model.WHEEL_RADIUS
 
+    def rest_sink(self) -> float:
+        """Depth, m, the wheels sink into the floor when the upright robot rests on them.
+
+        Found once per model by bisection: the depth at which the contact normal forces
+        of the upright robot at rest carry its weight. It is not ``g m / kp`` (2.3 mm):
+        MuJoCo softens the direct ``solref`` by the default impedance ``solimp``, and
+        the robot placed 2.3 mm deep would start with twice its weight on the floor.
+        """
+        return self._rest()[0]
+
+    def _rest(self) -> tuple[float, int]:
+        """(rest sink, qpos address of the root joint), computed once per model."""
+        cached = getattr(self, "_rest_cache", None)
+        if cached is not None and cached[0] is self.model.ptr:
+            return cached[1]
+        m = self.model.ptr
+        scratch = mujoco.MjData(m)
+        adr = int(m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "root")])
+        weight = float(np.sum(m.body_mass)) * -float(m.opt.gravity[2])
+        force = np.zeros(6)
+
+        def excess(sink: float) -> float:
+            scratch.qpos[:] = 0.0
+            scratch.qvel[:] = 0.0
+            scratch.qpos[adr : adr + 7] = _axle_pose(0.0, sink)
+            mujoco.mj_forward(m, scratch)
+            total = 0.0
+            for i in range(scratch.ncon):
+                mujoco.mj_contactForce(m, scratch, i, force)
+                total += force[0]
+            return total - weight
+
+        lo, hi = 0.0, 3.0 * -float(m.opt.gravity[2]) * model.WHEEL_LOAD / model.CONTACT_KP
+        for _ in range(48):
+            mid = 0.5 * (lo + hi)
+            if excess(mid) > 0.0:
+                hi = mid
+            else:
+                lo = mid
+        sink = 0.5 * (lo + hi)
+        self._rest_cache = (self.model.ptr, (sink, adr))
+        return sink, adr
+
     def set_pitch(self, pitch_deg: float) -> None:
-        """Places the robot at rest, pitched about its axle, wheels on the floor."""
-        theta = math.radians(pitch_deg)
-        qpos = self.named.data.qpos
-        qpos[:] = 0.0
-        axle = np.array(
-            [
-                0.5 * (model.LEFT_WHEEL_POS[0] + model.RIGHT_WHEEL_POS[0]),
-                0.0,
-                model.LEFT_WHEEL_POS[2] - model.CHASSIS_ABOVE_FOOTPRINT,
-            ]
-        )
-        c, s = math.cos(theta), math.sin(theta)
-        rot_y = np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
-        # Axle at (0, 0, r - static sink) in the world; chassis origin placed around it.
-        sink = 9.81 * model.WHEEL_LOAD / model.CONTACT_KP
-        origin = np.array([0.0, 0.0, model.WHEEL_RADIUS - sink]) - rot_y @ axle
-        qpos["root"][:3] = origin
-        qpos["root"][3:7] = [math.cos(theta / 2), 0.0, math.sin(theta / 2), 0.0]
-        self.named.data.qvel[:] = 0.0
-        self.named.data.ctrl[:] = 0.0
+        """Places the robot at rest, pitched about its axle, wheels on the floor.
+
+        The axle sits :meth:`rest_sink` below one wheel radius, so that the floor carries
+        the robot's weight from the first step (no bounce).
+        """
+        data = self.data
+        sink, adr = self._rest()
+        data.qpos[:] = 0.0
+        data.qpos[adr : adr + 7] = _axle_pose(math.radians(pitch_deg), sink)
+        data.qvel[:] = 0.0
+        data.ctrl[:] = 0.0
+
+    @contextlib.contextmanager
+    def reset_context(self):
+        """dm_control's reset context without its first ``mj_forward``.
+
+        ``Physics.reset`` runs ``mj_forward`` on the default state before the block sets
+        the real one; the block here only sets ``qpos``/``qvel``/``ctrl`` and the exit
+        (``after_reset``) runs ``mj_forward`` on the state it set. Derived quantities
+        (``xpos``, contacts, sensors) inside the block are therefore not those of the
+        default state: read them after the block.
+        """
+        mujoco.mj_resetData(self.model.ptr, self.data.ptr)
+        yield self
+        self.after_reset()
+
+    def after_reset(self) -> None:
+        """``mj_forward`` with actuation disabled, as dm_control's, minus its overhead.
+
+        dm_control wraps the call in ``model.disable('actuation')`` and a warnings check
+        (``check_invalid_state``); the fast path never checks warnings, and the rest
+        state set by :meth:`set_pitch` cannot raise one.
+        """
+        opt = self.model.ptr.opt
+        flags = opt.disableflags
+        opt.disableflags = flags | _DISABLE_ACTUATION
+        try:
+            mujoco.mj_forward(self.model.ptr, self.data.ptr)
+        finally:
+            opt.disableflags = flags
+
+
+#: The mean axle in the chassis frame, m (URDF joint origins, 0.001 m above the base).
+_AXLE = np.array(
+    [
+        0.5 * (model.LEFT_WHEEL_POS[0] + model.RIGHT_WHEEL_POS[0]),
+        0.0,
+        model.LEFT_WHEEL_POS[2] - model.CHASSIS_ABOVE_FOOTPRINT,
+    ]
+)
+
+
+def _axle_pose(theta: float, sink: float) -> np.ndarray:
+    """Free-joint pose (x y z, w x y z) of the chassis pitched by ``theta`` rad about
+    the mean axle, with the axle at (0, 0, wheel radius - sink) in the world."""
+    c, s = math.cos(theta), math.sin(theta)
+    rot_y = np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+    pose = np.empty(7)
+    pose[:3] = (0.0, 0.0, model.WHEEL_RADIUS - sink)
+    pose[:3] -= rot_y @ _AXLE
+    pose[3:] = (math.cos(theta / 2), 0.0, math.sin(theta / 2), 0.0)
+    return pose
 
 
 class Balance(base.Task):
@@ -137,10 +244,13 @@ class Balance(base.Task):
         super().__init__(random=random)
 
     def initialize_episode(self, physics: Physics) -> None:
-        """Resets to rest at a tilt drawn uniformly from +-init_tilt degrees."""
+        """Resets to rest at a tilt drawn uniformly from +-init_tilt degrees.
+
+        Called inside ``Environment.reset``'s ``physics.reset_context()``, as the suite's
+        tasks are, so it opens no reset context of its own.
+        """
         tilt = self.random.uniform(-self.scenario.init_tilt, self.scenario.init_tilt)
-        with physics.reset_context():
-            physics.set_pitch(tilt)
+        physics.set_pitch(tilt)
         self._next_update = 0.0
         super().initialize_episode(physics)
 
@@ -230,59 +340,102 @@ class BalanceEnvironment(control.Environment):
         self._limit = scenario.pitch_limit
         self._nstep = scenario.control_period
         self._iteration = 0
+        self._ctrl = physics.data.ctrl
+        self._qvel = physics.data.qvel
+        self._vadr = int(physics.model.jnt_dofadr[physics.model.name2id("root", "joint")])
+        left, right = (
+            int(physics.model.jnt_dofadr[physics.model.name2id(w, "joint")])
+            for w in ("left_wheel", "right_wheel")
+        )
+        if right != left + 1:  # the observation copies the two wheel speeds as one slice
+            raise ValueError("the wheel joints' dofs must be adjacent (left, right)")
+        # Live views (never handed out: the observation copies them).
+        self._quat = self._qpos[self._qadr + 3 : self._qadr + 7]
+        self._wheels = self._qvel[left : left + 2]
+        self._hold = scenario.command_hold > 0.0
+        self._hold_seconds = scenario.command_hold
 
     # --- the allocation-free core -------------------------------------------------------
     def reset_reading(self) -> float:
-        """Starts a new episode and returns the first pitch reading (a float)."""
-        self.reset()
+        """Starts a new episode and returns the first pitch reading (a float).
+
+        The state is :meth:`reset`'s; only the first ``TimeStep`` is not built.
+        """
+        self._reset_next_step = False
+        self._step_count = 0
         self._iteration = 0
+        with self._physics.reset_context():
+            self._task.initialize_episode(self._physics)
         return self.reading()
 
     def reading(self) -> float:
         """Current pitch in the scenario's reading, from ``qpos`` (always current)."""
-        q = self._qpos
-        a = self._qadr
         if self._quat_y:
-            return float(q[a + 5]) * _CODE_SCALE
-        return true_pitch_deg(float(q[a + 3]), float(q[a + 4]), float(q[a + 5]), float(q[a + 6]))
+            return float(self._quat[2]) * _CODE_SCALE
+        return true_pitch_deg(*self._quat.tolist())
 
     def advance(self, v: float) -> tuple[float, bool, bool]:
         """One iteration at command ``v`` m/s: returns (reading, left_limit, truncated).
 
         This is :meth:`step` without the ``TimeStep``: the training loops call it.
         """
-        self._task.apply_command(self._physics, v)
-        mujoco.mj_step(self._model_ptr, self._data_ptr, self._nstep)
+        # Balance.apply_command, inlined (same arithmetic, same hold bookkeeping).
+        task = self._task
+        if not self._hold or not (self._data_ptr.time + 1e-9 < task._next_update):
+            if self._hold:
+                task._next_update += self._hold_seconds
+            v = MAX_COMMAND if v > MAX_COMMAND else (-MAX_COMMAND if v < -MAX_COMMAND else v)
+            ctrl = self._ctrl
+            ctrl[0] = ctrl[1] = v / model.WHEEL_RADIUS
+        _mj_step(self._model_ptr, self._data_ptr, self._nstep)
         self._iteration += 1
-        r = self.reading()
+        # reading(), inlined
+        r = (
+            float(self._quat[2]) * _CODE_SCALE
+            if self._quat_y
+            else true_pitch_deg(*self._quat.tolist())
+        )
         out = not (-self._limit < r < self._limit)
         return r, out, (not out) and self._iteration >= self._step_limit
 
     # --- dm_env ----------------------------------------------------------------------------
     def reset(self) -> dm_env.TimeStep:
         """Starts a new episode (dm_env contract)."""
-        self._iteration = 0
-        return super().reset()
+        if not self.fast:
+            self._iteration = 0
+            return super().reset()
+        r = self.reset_reading()
+        return dm_env.TimeStep(dm_env.StepType.FIRST, None, None, self._observation(r))
+
+    def _observation(self, r: float) -> collections.OrderedDict:
+        """:meth:`Balance.get_observation` from the raw arrays, given the pitch reading."""
+        obs = collections.OrderedDict()
+        obs["pitch"] = np.array([r])
+        obs["pitch_rate"] = np.array([self._qvel[self._vadr + 4] * _RAD2DEG])
+        obs["wheel_speed"] = self._wheels.copy()
+        obs["orientation"] = self._quat.copy()
+        return obs
 
     def step(self, action) -> dm_env.TimeStep:
         """Advances one iteration (dm_env contract); fast path unless ``fast=False``."""
         if not self.fast:
             ts = super().step(action)
             self._iteration = self._step_count
+            if ts.last() and ts.discount == 1.0 and not self._task.in_limit(self._physics):
+                # dm_control lets the step limit win; leaving the limit is a termination.
+                ts = ts._replace(discount=0.0)
             return ts
         if self._reset_next_step:
             return self.reset()
-        value = float(np.asarray(action, dtype=np.float64).reshape(-1)[0])
+        if type(action) is np.ndarray and action.shape == (1,):
+            value = float(action[0])  # the usual case, without the conversions below
+        else:
+            value = float(np.asarray(action, dtype=np.float64).reshape(-1)[0])
         if not math.isfinite(value):
             raise ValueError(f"action 'wheel_velocity_command' must be finite, got {value}")
         r, out, truncated = self.advance(value)
         self._step_count = self._iteration
-        obs = collections.OrderedDict()
-        obs["pitch"] = np.array([r])
-        qvel = self._physics.data.qvel
-        obs["pitch_rate"] = np.array([qvel[4] * _RAD2DEG])
-        obs["wheel_speed"] = qvel[6:8].copy()
-        obs["orientation"] = self._qpos[self._qadr + 3 : self._qadr + 7].copy()
+        obs = self._observation(r)
         if out:
             self._reset_next_step = True
             return dm_env.TimeStep(dm_env.StepType.LAST, 0.0, 0.0, obs)

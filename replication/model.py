@@ -36,14 +36,23 @@ Notes on translation (each is a measured or documented choice, not a guess):
   rolling direction's ``mu1 = 0.9`` is used for both.
 * **Contact stiffness.** Gazebo's ``kp``/``kd`` are forces per metre (per m/s). MuJoCo's
   direct ``solref = (-k, -b)`` is an acceleration per metre, so each is divided by the
-  mass one wheel carries (half the robot, :data:`WHEEL_LOAD`). Both give the same
-  static sink under gravity, about 2.3 mm.
+  mass one wheel carries (half the robot, :data:`WHEEL_LOAD`): k = 4316 s^-2, b = 43 s^-1.
+  Gazebo's springs would sink 2.3 mm under the robot's weight; MuJoCo scales the
+  reference acceleration by its impedance (default ``solimp``), and the measured rest
+  sink is about 0.08 mm (:meth:`replication.env.Physics.rest_sink`).
 * **Servo.** Gazebo's joint motor reaches its target velocity within the torque limit
   in one step. MuJoCo's ``<velocity>`` actuator is a damper ``kv (target - qdot)``;
   integrated explicitly (Euler) it is stable only for ``kv dt / I < 2`` with ``I`` the
   wheel's joint-space inertia. We integrate with ``implicitfast``, which treats the
   actuator's velocity derivative implicitly; :func:`servo_stability_limit` gives the
-  explicit bound and ``tests/test_physics.py`` measures it. See ``docs`` in the README.
+  explicit bound and ``tests/test_physics.py`` measures it: Euler tracks a wheel-speed
+  step at kv <= 0.15 and chatters from kv ~ 0.2 (the bound is 0.137 for the wheel's own
+  Iyy). ``implicitfast`` is stable for small steps up to kv ~ 3, but whenever the 10 N m
+  limit clips the force MuJoCo integrates it explicitly, so for the paper's commands
+  (10-200 m/s, always saturating) kv >= 0.5 chatters bang-bang (torque saturated 60-100 %
+  of the time, ~80 rad/s RMS error after 0.3 s). Default: kv = 0.1, below the explicit
+  bound, so the servo is stable clipped or not; it tracks a 1 m/s step to 5 % in about
+  6 ms (Gazebo's joint motor reaches it in one step, force capped at 10 N m).
 """
 
 from __future__ import annotations
@@ -77,7 +86,7 @@ _MEAN_AXLE_X = 0.5 * (LEFT_WHEEL_POS[0] + RIGHT_WHEEL_POS[0])
 COM_OVER_AXLE_X = _MEAN_AXLE_X  # the wheels sit at the axle, so the chassis CoM must too
 
 #: Servo gain (N m per rad/s) used by default; see :func:`servo_stability_limit`.
-DEFAULT_SERVO_GAIN = 1.0
+DEFAULT_SERVO_GAIN = 0.1
 
 
 @dataclass(frozen=True)
@@ -175,3 +184,11 @@ def robot_xml(params: ModelParams = ModelParams()) -> str:
   </sensor>
 </mujoco>
 """
+
+
+if __name__ == "__main__":  # python -m replication.model: rewrite the shipped MJCF
+    from pathlib import Path
+
+    out = Path(__file__).parent / "assets" / "balance_robot.xml"
+    out.write_text(robot_xml())
+    print(f"wrote {out}")

@@ -143,6 +143,7 @@ def train(
     episodes: int = 1500,
     seed: int = 0,
     progress: bool = False,
+    stop_after_full: int | None = None,
     **agent_fields,
 ) -> TrainResult:
     """Trains one agent for ``episodes`` episodes on ``scenario`` from ``seed``.
@@ -153,6 +154,8 @@ def train(
         episodes: number of training episodes (paper: 1500).
         seed: the run's only seed.
         progress: show a tqdm bar.
+        stop_after_full: stop early once this many full-length episodes were run (for
+            learning checks; ``None`` runs all episodes).
         **agent_fields: config fields by name when ``agent`` is a name (e.g. ``alpha=0.7``).
 
     Every argument is checked before anything is compiled or simulated.
@@ -162,6 +165,14 @@ def train(
             raise ConfigError("pass config fields either in the config or by name, not both")
         agent = make_config(agent, **agent_fields)
     cfg = _check_run(agent, episodes, seed)
+    if stop_after_full is not None and (
+        isinstance(stop_after_full, bool)
+        or not isinstance(stop_after_full, int)
+        or stop_after_full < 1
+    ):
+        raise ConfigError(
+            f"field 'stop_after_full' is {stop_after_full!r}; allowed: None or an integer >= 1"
+        )
     sc = get(scenario)
     task_random, rng = seed_everything(int(seed))
     e = env_mod.load(sc, seed=task_random)
@@ -178,6 +189,7 @@ def train(
 
         bar = tqdm(total=episodes, desc=f"{cfg.kind} {sc.name} seed {seed}", leave=False)
     n_done = episodes
+    n_full = 0
     t0 = time.perf_counter()
     for ep in range(episodes):
         length, terminated, truncated = ag.run_episode(e, ep, episodes)
@@ -189,6 +201,10 @@ def train(
             bar.update(1)
         if not ag.is_finite():
             diverged_at = ep
+            n_done = ep + 1
+            break
+        n_full += length >= sc.max_iterations
+        if stop_after_full is not None and n_full >= stop_after_full:
             n_done = ep + 1
             break
     if bar is not None:

@@ -73,3 +73,13 @@ def test_errors_come_before_any_compilation(monkeypatch):
     monkeypatch.setattr(env, "make_physics", boom)
     with pytest.raises(ScenarioError):
         env.load("paper", init_tilt=float("nan"))
+
+
+def test_shipped_mjcf_is_the_generated_one():
+    """``replication/assets/balance_robot.xml`` (for viewers) is ``robot_xml()`` (URDF values)."""
+    from pathlib import Path
+
+    from replication import model
+
+    shipped = Path(model.__file__).parent / "assets" / "balance_robot.xml"
+    assert shipped.read_text() == model.robot_xml(), "regenerate: python -m replication.model"

@@ -1,0 +1,150 @@
+"""A Gymnasium adapter of the balance task: ``replication/BalanceRobot-v0``.
+
+Wraps :func:`replication.env.load` and steps it through the allocation-free
+:meth:`~replication.env.BalanceEnvironment.advance`, so a Gymnasium step is one agent
+iteration of the scenario::
+
+    import gymnasium
+    import replication  # registers the id
+
+    env = gymnasium.make("replication/BalanceRobot-v0", scenario="learnable", control_period=10)
+    obs, info = env.reset(seed=0)
+
+* Actions (``actions=``): ``"discrete"`` (default), ``Discrete(10)`` indexing the paper's
+  ten wheel velocities :data:`PAPER_ACTIONS` (m/s); ``"continuous"``, ``Box(-200, 200,
+  (1,))`` m/s; ``"normalized"``, ``Box(-1, 1, (1,))`` times 200 m/s (what the
+  Gymnasium and SB3 checkers recommend for continuous learners).
+* Observation: ``Box`` float32 of ``[pitch reading]`` (the paper's and the notebook's one
+  input), or ``[pitch reading, pitch rate (deg/s)]`` with ``pitch_rate=True`` (the rate is
+  clipped to +-:data:`PITCH_RATE_BOUND`, which no trajectory comes near).
+* Reward 1 for every iteration inside the limit; the iteration that leaves it is
+  ``terminated`` with reward 0; ``truncated`` after ``max_iterations``.
+* Seeding: ``reset(seed=s)`` reseeds the task's ``random`` (the initial tilt), so the
+  episodes are those of ``env.load(scenario, seed=s)``.
+* ``render_mode="rgb_array"``: the ``tracking`` camera through dm_control's renderer
+  (headless EGL; :mod:`replication` sets ``MUJOCO_GL=egl`` unless already set).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import gymnasium
+import numpy as np
+from gymnasium import spaces
+
+from replication import env as env_lib
+from replication.scenarios import Scenario
+
+#: The paper's action set: wheel velocities in m/s (Section IV, "10 actions").
+PAPER_ACTIONS = (-200.0, -100.0, -50.0, -25.0, -10.0, 10.0, 25.0, 50.0, 100.0, 200.0)
+ACTION_KINDS = ("discrete", "continuous", "normalized")
+_RAD2DEG = 180.0 / math.pi
+#: Observation bound on the pitch rate, deg/s (random +-200 m/s commands reach ~1100).
+PITCH_RATE_BOUND = 1e5
+
+
+class BalanceRobotEnv(gymnasium.Env):
+    """The paper's balance task for one scenario, as a Gymnasium environment.
+
+    Args:
+        scenario: a registered scenario name or a :class:`~replication.scenarios.Scenario`.
+        actions: ``"discrete"`` (the paper's 10 velocities), ``"continuous"`` (m/s) or
+            ``"normalized"`` (-1..1, times 200 m/s).
+        pitch_rate: also observe the pitch rate, deg/s.
+        render_mode: ``None`` or ``"rgb_array"``.
+        render_size: (height, width) of rendered frames.
+        **overrides: any scenario field by name (``control_period=10``, ...).
+
+    Raises:
+        ScenarioError: unknown scenario or field, or a bad value (before compiling).
+        ValueError: unknown ``actions`` or ``render_mode``.
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 30}
+
+    def __init__(
+        self,
+        scenario: str | Scenario = "paper",
+        actions: str = "discrete",
+        pitch_rate: bool = False,
+        render_mode: str | None = None,
+        render_size: tuple[int, int] = (240, 320),
+        **overrides: Any,
+    ):
+        if actions not in ACTION_KINDS:
+            raise ValueError(f"actions is {actions!r}; allowed: {', '.join(ACTION_KINDS)}")
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode is {render_mode!r}; allowed: None, rgb_array")
+        self._env = env_lib.load(scenario, seed=None, fast=True, **overrides)
+        self.scenario = self._env.scenario
+        self.render_mode = render_mode
+        self.render_size = tuple(render_size)
+        self.metadata = dict(
+            self.metadata, render_fps=int(round(1.0 / self.scenario.iteration_seconds))
+        )
+        self._discrete = actions == "discrete"
+        self._scale = 1.0 if actions == "continuous" else env_lib.MAX_COMMAND
+        self._pitch_rate = bool(pitch_rate)
+        self._qvel = self._env.physics.data.qvel
+
+        if self._discrete:
+            self.action_space = spaces.Discrete(len(PAPER_ACTIONS))
+        else:
+            m = env_lib.MAX_COMMAND / self._scale
+            self.action_space = spaces.Box(-m, m, shape=(1,), dtype=np.float32)
+        # Bounds: the true pitch is an asin in [-90, 90]; quat-y "degrees" are y * 180/3.14.
+        bound = 90.0 if self.scenario.pitch_reading == "true" else 180.0 / 3.14
+        low, high = [-bound], [bound]
+        if self._pitch_rate:
+            low.append(-PITCH_RATE_BOUND)
+            high.append(PITCH_RATE_BOUND)
+        self.observation_space = spaces.Box(
+            np.array(low, dtype=np.float32), np.array(high, dtype=np.float32), dtype=np.float32
+        )
+
+    # --- gymnasium API -------------------------------------------------------------------
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        """Starts an episode; ``seed`` reseeds the initial-tilt generator."""
+        super().reset(seed=seed)
+        if seed is not None:
+            self._env.task.random.seed(seed)
+        reading = self._env.reset_reading()
+        return self._observe(reading), self._info()
+
+    def step(self, action):
+        """One agent iteration: (observation, reward, terminated, truncated, info)."""
+        v = self._command(action)
+        reading, out, truncated = self._env.advance(v)
+        return self._observe(reading), 0.0 if out else 1.0, out, truncated, self._info()
+
+    def render(self):
+        """An RGB frame of the ``tracking`` camera (``render_mode="rgb_array"``), else None."""
+        if self.render_mode != "rgb_array":
+            return None
+        height, width = self.render_size
+        return self._env.physics.render(height=height, width=width, camera_id="tracking")
+
+    # --- helpers ---------------------------------------------------------------------------
+    @property
+    def dm_env(self) -> env_lib.BalanceEnvironment:
+        """The wrapped dm_control environment (its physics, task and scenario)."""
+        return self._env
+
+    def _command(self, action) -> float:
+        if self._discrete:
+            return PAPER_ACTIONS[int(action)]
+        v = float(np.asarray(action, dtype=np.float64).reshape(-1)[0])
+        if not math.isfinite(v):
+            raise ValueError(f"action must be finite, got {v}")
+        return v * self._scale
+
+    def _observe(self, reading: float) -> np.ndarray:
+        if self._pitch_rate:
+            rate = min(max(self._qvel[4] * _RAD2DEG, -PITCH_RATE_BOUND), PITCH_RATE_BOUND)
+            return np.array([reading, rate], dtype=np.float32)
+        return np.array([reading], dtype=np.float32)
+
+    def _info(self) -> dict:
+        return {"iteration": self._env.iteration}
