@@ -9,7 +9,7 @@ export PYTHONHASHSEED := 0
 export OMP_NUM_THREADS ?= 1
 export MKL_NUM_THREADS ?= 1
 
-.PHONY: help venv test test-slow lint format lock bench clean
+.PHONY: help venv test test-slow lint format lock bench clean replicate lab view
 
 help:  ## list the targets
 	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | sed 's/:.*## /\t/'
@@ -48,3 +48,30 @@ bench: $(STAMP)  ## speed benchmarks (ratios measured side by side)
 
 clean:  ## remove the venv and caches
 	rm -rf $(VENV) .pytest_cache .ruff_cache
+
+# --- replication: notebooks -> results/ ------------------------------------------------
+# make replicate                 the paper's settings: 1500 episodes x 2000 iterations, 5 seeds
+# make replicate QUICK=1         the same pipeline, small (a few minutes)
+# make replicate SEEDS="0 1 2" SCENARIO=paper
+# With DASK_SCHEDULER=tcp://host:port set, the sweeps run on that Dask cluster.
+SEEDS ?=
+SCENARIO ?=
+QUICK ?=
+RRD ?= $(firstword $(sort $(wildcard results/recordings/*.rrd)))
+LAB_SETTINGS := $(VENV)/share/jupyter/lab/settings/overrides.json
+
+replicate: $(STAMP)  ## every notebook into results/ (QUICK=1, SEEDS="0 1", SCENARIO=name)
+	@$(VENV)/bin/jupyter kernelspec list 2>/dev/null | grep -q '^ *replication ' || \
+		$(PY) -m ipykernel install --sys-prefix --name replication --display-name "replication (.venv)" >/dev/null
+	$(PY) -m replication.pipeline $(if $(QUICK),--quick) $(if $(SEEDS),--seeds $(SEEDS)) $(if $(SCENARIO),--scenario $(SCENARIO))
+
+lab: $(STAMP)  ## JupyterLab on notebooks/ (the .py notebooks open as notebooks, kernel 'replication')
+	@$(VENV)/bin/jupyter kernelspec list 2>/dev/null | grep -q '^ *replication ' || \
+		$(PY) -m ipykernel install --sys-prefix --name replication --display-name "replication (.venv)" >/dev/null
+	@mkdir -p $(dir $(LAB_SETTINGS))
+	@echo '{"@jupyterlab/docmanager-extension:plugin": {"defaultViewers": {"python": "Jupytext Notebook"}}}' > $(LAB_SETTINGS)
+	$(VENV)/bin/jupyter lab --notebook-dir=notebooks $(if $(filter 0,$(shell id -u)),--allow-root)
+
+view: $(STAMP)  ## open the Rerun viewer on a recording (RRD=path; default: the first in results/recordings)
+	@test -n "$(RRD)" || { echo "no recording: run 'make replicate' first or pass RRD=path.rrd"; exit 1; }
+	$(VENV)/bin/rerun $(RRD)

@@ -1,0 +1,72 @@
+# ---
+# jupyter:
+#   jupytext:
+#     formats: py:percent
+#     text_representation:
+#       extension: .py
+#       format_name: percent
+#   kernelspec:
+#     display_name: replication (.venv)
+#     language: python
+#     name: replication
+# ---
+
+# %% [markdown]
+# # 01 · The robot model (Figs. 1, 2, 3)
+#
+# Fig. 1, the block diagram of the model, and Fig. 3, the controller's feedback loop, are
+# drawn from the numbers the simulation uses (`replication.model`, the scenario). Fig. 2 is
+# an offscreen MuJoCo render of the robot in place of the paper's Gazebo picture.
+# Nothing here trains; `seeds` picks the initial tilt of the rendered pose, and
+# `episodes` is accepted (and checked) only so every notebook takes the same parameters.
+
+# %% tags=["parameters"]
+scenario: str = "learnable"  # registered scenario: paper, original-code, learnable, upright-com
+seeds: list = [0, 1, 2, 3, 4]  # the first seed draws the rendered initial tilt
+episodes: int = 1500  # unused here; the pipeline passes the same parameters to every notebook
+iterations: int = 2000  # iteration cap (scenario override max_iterations), shown in Fig. 3
+render_width: int = 640  # Fig. 2 render width, pixels
+render_height: int = 480  # Fig. 2 render height, pixels
+
+# %%
+from IPython.display import Image, display
+
+from replication import figures, scenarios, sweep
+
+sweep.check_parameters(
+    scenario=scenario,
+    seeds=seeds,
+    episodes=episodes,
+    iterations=iterations,
+    render_width=render_width,
+    render_height=render_height,
+)
+sc = scenarios.get(scenario, max_iterations=iterations)
+sc
+
+# %% [markdown]
+# ## Fig. 1 — Simple block diagram of the model
+
+# %%
+fig, blocks = figures.model_block_diagram(sc)
+fig1 = figures.save(fig, "fig1_model_block_diagram", blocks)
+display(Image(filename=fig1["png"]))
+
+# %% [markdown]
+# ## Fig. 2 — The model (MuJoCo render, in place of the Gazebo model)
+
+# %%
+fig, geoms, images = figures.robot_render(
+    scenario, seed=seeds[0], height=render_height, width=render_width, cameras=("free", "side")
+)
+fig2 = figures.save(fig, "fig2_mujoco_model", geoms)
+display(Image(filename=fig2["png"]))
+geoms
+
+# %% [markdown]
+# ## Fig. 3 — Controller block diagram
+
+# %%
+fig, blocks = figures.controller_block_diagram(sc)
+fig3 = figures.save(fig, "fig3_controller_block_diagram", blocks)
+display(Image(filename=fig3["png"]))

@@ -1,0 +1,669 @@
+"""The paper's figures, drawn from tidy tables (never from a simulation).
+
+Every figure is saved as PNG and PDF under ``results/figures/`` with the data drawn in it
+beside it (``<name>.csv`` for the plotted summary, ``<name>.seeds.parquet`` for per-seed
+curves), so restyling a figure never reruns anything. Titles and axes are the paper's
+("Rewards vs Episodes", "Episodes", "Rewards").
+
+* Fig. 1 :func:`model_block_diagram`, Fig. 3 :func:`controller_block_diagram` -- drawn
+  with matplotlib patches;
+* Fig. 2 :func:`robot_render` -- an offscreen MuJoCo render in place of the Gazebo picture;
+* Figs. 4, 6, 7 :func:`rewards_vs_episodes` -- the mean over seeds with a 95 % bootstrap
+  interval and each seed's curve faint; optionally the authors' 100-episode moving average;
+* Fig. 5 :func:`dqn_architecture` -- read from an actual :class:`~replication.agents.QNetwork`;
+* Fig. 8 :func:`pitch_response` -- pitch against time of every controller and learner.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import pandas as pd  # noqa: E402
+import seaborn as sns  # noqa: E402
+from matplotlib.patches import FancyArrowPatch, FancyBboxPatch  # noqa: E402
+
+from replication import paths  # noqa: E402
+
+#: Bootstrap resamples for the figures' intervals.
+N_BOOT = 1000
+#: Confidence level of the intervals.
+CI_LEVEL = 0.95
+#: The authors' smoothing window (their notebook plots a 100-episode moving average).
+AUTHORS_MOVING_AVERAGE = 100
+
+
+def setup() -> None:
+    """The house style: seaborn whitegrid, paper context, Agg backend."""
+    matplotlib.use("Agg")
+    sns.set_theme(style="whitegrid", context="paper", font_scale=1.1)
+
+
+def save(
+    fig: plt.Figure,
+    name: str,
+    data: pd.DataFrame | None = None,
+    seeds: pd.DataFrame | None = None,
+    directory: str | Path | None = None,
+) -> dict[str, Path]:
+    """Writes ``name.png``, ``name.pdf`` and the figure's data beside them.
+
+    Args:
+        fig: the figure (closed after saving).
+        name: file stem, e.g. ``fig4_qlearning``.
+        data: the plotted summary, written as ``name.csv``.
+        seeds: per-seed data, written as ``name.seeds.parquet``.
+        directory: default ``results/figures``.
+
+    Returns:
+        kind -> path of every file written (``png``, ``pdf``, ``csv``, ``seeds``).
+    """
+    d = Path(directory) if directory is not None else paths.figures()
+    d.mkdir(parents=True, exist_ok=True)
+    out = {"png": d / f"{name}.png", "pdf": d / f"{name}.pdf"}
+    fig.savefig(out["png"], dpi=150, bbox_inches="tight")
+    fig.savefig(out["pdf"], bbox_inches="tight")
+    plt.close(fig)
+    if data is not None:
+        out["csv"] = d / f"{name}.csv"
+        data.to_csv(out["csv"], index=False)
+    if seeds is not None:
+        out["seeds"] = d / f"{name}.seeds.parquet"
+        seeds.to_parquet(out["seeds"], index=False)
+    return out
+
+
+# ======================================================================================
+# Learning curves
+# ======================================================================================
+def smooth(values: pd.Series, window: int | None) -> pd.Series:
+    """The authors' trailing moving average (``window`` episodes; partial at the start)."""
+    if not window or window <= 1:
+        return values.astype(float)
+    return values.astype(float).rolling(window, min_periods=1).mean()
+
+
+def curve_stats(
+    table: pd.DataFrame,
+    by: Sequence[str],
+    value: str = "return",
+    moving_average: int | None = None,
+    n_boot: int = N_BOOT,
+    level: float = CI_LEVEL,
+    seed: int = 0,
+) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """Per curve and episode: the mean over seeds and a percentile-bootstrap interval.
+
+    Each seed's curve is smoothed first (if ``moving_average``); seeds are resampled with
+    replacement ``n_boot`` times and the interval is the ``(1 - level)/2`` and
+    ``(1 + level)/2`` quantiles of the resampled means. A seed whose run stopped early
+    (diverged) is missing from later episodes; means are over the seeds present.
+
+    Returns:
+        ``(summary, per_seed)``: summary columns ``*by, episode, mean, ci_lo, ci_hi,
+        n_seeds``; per_seed columns ``*by, seed, episode, value``.
+    """
+    by = list(by)
+    rng = np.random.default_rng(seed)
+    rows = []
+    per_seed = []
+    for keys, g in table.groupby(by, sort=False, dropna=False) if by else [((), table)]:
+        keys = keys if isinstance(keys, tuple) else (keys,)
+        wide = g.pivot_table(
+            index="episode", columns="seed", values=value, aggfunc="first"
+        ).sort_index()
+        index = wide.index
+        wide = wide.apply(lambda c, index=index: smooth(c.dropna(), moving_average).reindex(index))
+        m = wide.to_numpy(dtype=float)  # (episodes, seeds)
+        n_ep, n_s = m.shape
+        mean = np.nanmean(m, axis=1)
+        if n_s > 1:
+            idx = rng.integers(0, n_s, size=(n_boot, n_s))
+            boot = np.nanmean(m[:, idx], axis=2)  # (episodes, n_boot)
+            lo, hi = np.nanquantile(boot, [(1 - level) / 2, (1 + level) / 2], axis=1)
+        else:
+            lo = hi = mean
+        base = dict(zip(by, keys, strict=True))
+        rows.append(
+            pd.DataFrame(
+                {
+                    **{k: [v] * n_ep for k, v in base.items()},
+                    "episode": wide.index.to_numpy(),
+                    "mean": mean,
+                    "ci_lo": lo,
+                    "ci_hi": hi,
+                    "n_seeds": np.sum(~np.isnan(m), axis=1),
+                }
+            )
+        )
+        long = (
+            wide.reset_index().melt(id_vars="episode", var_name="seed", value_name="value").dropna()
+        )
+        for k, v in reversed(list(base.items())):
+            long.insert(0, k, v)
+        per_seed.append(long)
+    return pd.concat(rows, ignore_index=True), pd.concat(per_seed, ignore_index=True)
+
+
+def _hue_label(v) -> str:
+    return f"{v:g}" if isinstance(v, (float, np.floating)) else str(v)
+
+
+def rewards_vs_episodes(
+    table: pd.DataFrame,
+    hue: str = "alpha",
+    title: str = "Rewards vs Episodes",
+    moving_average: int | None = None,
+    hue_name: str | None = None,
+    cap: int | None = None,
+    ax: plt.Axes | None = None,
+) -> tuple[plt.Figure, pd.DataFrame, pd.DataFrame]:
+    """Rewards vs episodes, one colour per ``hue`` value: mean, 95 % interval, faint seeds.
+
+    Args:
+        table: a tidy sweep table (``episode``, ``seed``, ``return`` and ``hue``).
+        hue: the config column that tells the curves apart (``alpha`` in the paper).
+        title: the paper's caption.
+        moving_average: smooth each seed with the authors' trailing window first.
+        hue_name: legend title (default: ``hue``, with Greek for alpha/gamma).
+        cap: draw the episode cap (the maximum reward) as a dashed line.
+        ax: draw into this axes (default: a new figure).
+
+    Returns:
+        ``(figure, summary, per_seed)`` -- the summary and per-seed data drawn.
+    """
+    setup()
+    summary, per_seed = curve_stats(table, [hue], moving_average=moving_average)
+    if ax is None:
+        fig, ax = plt.subplots(figsize=(6.4, 4.0))
+    else:
+        fig = ax.figure
+    levels = list(dict.fromkeys(table[hue].tolist()))
+    palette = dict(zip(levels, sns.color_palette("deep", len(levels)), strict=True))
+    for level in levels:
+        colour = palette[level]
+        for _, s in per_seed[per_seed[hue] == level].groupby("seed"):
+            ax.plot(s["episode"], s["value"], color=colour, alpha=0.18, lw=0.6)
+        c = summary[summary[hue] == level]
+        ax.fill_between(c["episode"], c["ci_lo"], c["ci_hi"], color=colour, alpha=0.25, lw=0)
+        n = int(c["n_seeds"].max()) if len(c) else 0
+        ax.plot(c["episode"], c["mean"], color=colour, lw=1.6, label=f"{_hue_label(level)} (n={n})")
+    if cap is not None:
+        ax.axhline(cap, color="0.3", ls="--", lw=0.8)
+    names = {"alpha": "α", "gamma": "γ"}
+    ax.legend(title=hue_name or names.get(hue, hue), frameon=True, fontsize=8)
+    ax.set_title(title)
+    ax.set_xlabel("Episodes")
+    ax.set_ylabel(
+        "Rewards" + (f" ({moving_average}-episode moving average)" if moving_average else "")
+    )
+    ax.set_xlim(left=0)
+    return fig, summary, per_seed
+
+
+def rewards_grid(
+    table: pd.DataFrame,
+    row: str,
+    col: str,
+    hue: str | None = None,
+    title: str = "Rewards vs Episodes",
+    moving_average: int | None = None,
+) -> tuple[plt.Figure, pd.DataFrame, pd.DataFrame]:
+    """Small multiples of :func:`rewards_vs_episodes`, one panel per (row, col) value."""
+    setup()
+    rows = list(dict.fromkeys(table[row]))
+    cols = list(dict.fromkeys(table[col]))
+    fig, axes = plt.subplots(
+        len(rows),
+        len(cols),
+        figsize=(3.2 * len(cols), 2.6 * len(rows)),
+        squeeze=False,
+        sharex=True,
+        sharey="row",
+    )
+    summaries, seeds = [], []
+    for i, r in enumerate(rows):
+        for j, c in enumerate(cols):
+            ax = axes[i][j]
+            sub = table[(table[row] == r) & (table[col] == c)]
+            if sub.empty:
+                ax.set_visible(False)
+                continue
+            h = hue or "seed_group"
+            if hue is None:
+                sub = sub.assign(seed_group="mean")
+            _, s, p = rewards_vs_episodes(
+                sub, hue=h, title="", moving_average=moving_average, ax=ax
+            )
+            s.insert(0, col, c)
+            s.insert(0, row, r)
+            p.insert(0, col, c)
+            p.insert(0, row, r)
+            summaries.append(s)
+            seeds.append(p)
+            ax.set_title(f"{c}", fontsize=8)
+            ax.set_xlabel("Episodes" if i == len(rows) - 1 else "")
+            ax.set_ylabel(f"{r}\nRewards" if j == 0 else "", fontsize=8)
+            if hue is None and ax.get_legend() is not None:
+                ax.get_legend().remove()
+    fig.suptitle(title)
+    fig.tight_layout()
+    return fig, pd.concat(summaries, ignore_index=True), pd.concat(seeds, ignore_index=True)
+
+
+# ======================================================================================
+# Block diagrams (Figs. 1 and 3)
+# ======================================================================================
+def _box(ax, xy, text, w=0.22, h=0.12, colour="#dbe8f6", fontsize=8.0):
+    x, y = xy
+    patch = FancyBboxPatch(
+        (x - w / 2, y - h / 2),
+        w,
+        h,
+        boxstyle="round,pad=0.005,rounding_size=0.015",
+        fc=colour,
+        ec="0.2",
+        lw=1.0,
+    )
+    ax.add_patch(patch)
+    ax.text(x, y, text, ha="center", va="center", fontsize=fontsize, linespacing=1.3)
+    return (x, y, w, h)
+
+
+def _arrow(ax, a, b, text="", at=None, connection="arc3", fontsize=7.5, ha="center"):
+    """An arrow from ``a`` to ``b``; its label at ``at`` (default: just above the middle)."""
+    arrow = FancyArrowPatch(
+        a, b, arrowstyle="-|>", mutation_scale=11, lw=1.0, color="0.15", connectionstyle=connection
+    )
+    ax.add_patch(arrow)
+    if text:
+        x, y = at if at is not None else ((a[0] + b[0]) / 2, (a[1] + b[1]) / 2 + 0.03)
+        ax.text(x, y, text, ha=ha, va="bottom" if at is None else "center", fontsize=fontsize)
+
+
+def _edge(box, side):
+    x, y, w, h = box
+    sides = {"l": (x - w / 2, y), "r": (x + w / 2, y), "t": (x, y + h / 2), "b": (x, y - h / 2)}
+    return sides[side]
+
+
+def _canvas(width: float, height: float):
+    fig, ax = plt.subplots(figsize=(width, height))
+    ax.set_position([0, 0, 1, 0.9])
+    ax.set_axis_off()
+    ax.set_xlim(0, 1)
+    ax.set_ylim(0, 1)
+    return fig, ax
+
+
+def model_block_diagram(scenario=None) -> tuple[plt.Figure, pd.DataFrame]:
+    """Fig. 1, "Simple Block Diagram of the Model": chassis, wheels, drive, IMU, controller.
+
+    Numbers (masses, sizes, limits) are read from :mod:`replication.model` and the
+    scenario, so the diagram shows the model that is simulated.
+
+    Returns:
+        ``(figure, blocks)``: the blocks and their labels as a table.
+    """
+    from replication import model, scenarios
+
+    sc = scenarios.get(scenario or "paper")
+    setup()
+    fig, ax = _canvas(7.6, 3.6)
+    hx, hy, hz = model.CHASSIS_HALF_SIZE
+    hold = f"new command every {sc.command_hold:g} s" if sc.command_hold else "command at once"
+    labels = {
+        "controller": "Controller\nQ-learning, DQN,\nPID, fuzzy, LQR",
+        "drive": f"Differential drive\nvelocity servos\n|τ| ≤ {sc.torque_limit:g} N·m, {hold}",
+        "wheels": f"Two wheels\nr {model.WHEEL_RADIUS * 1000:.1f} mm\n{model.WHEEL_MASS * 1000:.1f} g each",
+        "chassis": f"Chassis (box)\n{2 * hx * 1000:.0f} × {2 * hy * 1000:.0f} × {2 * hz * 1000:.0f} mm\n"
+        f"{model.CHASSIS_MASS * 1000:.0f} g, CoM x {sc.com_x * 1000:+.1f} mm",
+        "imu": f"IMU on the chassis\nreading: {sc.pitch_reading}\nlimit ±{sc.pitch_limit:.3g}",
+    }
+    pos = {
+        "controller": (0.12, 0.5),
+        "drive": (0.47, 0.8),
+        "wheels": (0.85, 0.8),
+        "chassis": (0.85, 0.2),
+        "imu": (0.47, 0.2),
+    }
+    widths = {"drive": 0.3, "chassis": 0.27}
+    colours = {"controller": "#f6e3c7", "imu": "#e0f0d8"}
+    boxes = {
+        k: _box(
+            ax, pos[k], labels[k], w=widths.get(k, 0.22), h=0.27, colour=colours.get(k, "#dbe8f6")
+        )
+        for k in pos
+    }
+    _arrow(
+        ax,
+        _edge(boxes["controller"], "t"),
+        _edge(boxes["drive"], "l"),
+        "wheel command\nv (m/s)",
+        at=(0.13, 0.84),
+        connection="angle,angleA=90,angleB=180,rad=0",
+    )
+    _arrow(ax, _edge(boxes["drive"], "r"), _edge(boxes["wheels"], "l"), "torque")
+    _arrow(
+        ax,
+        _edge(boxes["wheels"], "b"),
+        _edge(boxes["chassis"], "t"),
+        "hinge joints\n(axle)",
+        at=(0.87, 0.5),
+        ha="left",
+    )
+    _arrow(ax, _edge(boxes["chassis"], "l"), _edge(boxes["imu"], "r"), "orientation")
+    _arrow(
+        ax,
+        _edge(boxes["imu"], "l"),
+        _edge(boxes["controller"], "b"),
+        "pitch",
+        at=(0.2, 0.17),
+        connection="angle,angleA=180,angleB=-90,rad=0",
+    )
+    fig.suptitle("Simple Block Diagram of the Model", y=0.98)
+    blocks = pd.DataFrame(
+        {"block": list(labels), "label": [labels[k].replace("\n", " ") for k in labels]}
+    )
+    return fig, blocks
+
+
+def controller_block_diagram(scenario=None) -> tuple[plt.Figure, pd.DataFrame]:
+    """Fig. 3, "Controller Block Diagram": the feedback loop the controllers close.
+
+    Returns:
+        ``(figure, blocks)``.
+    """
+    from matplotlib.patches import Ellipse
+
+    from replication import scenarios
+
+    sc = scenarios.get(scenario or "paper")
+    setup()
+    width, height = 7.6, 2.8
+    fig, ax = _canvas(width, height)
+    r = 0.17  # inches: a circle in a non-square data frame
+    sx, sy = 0.17, 0.62
+    ax.add_patch(
+        Ellipse((sx, sy), 2 * r / width, 2 * r / (0.9 * height), fc="white", ec="0.2", lw=1.0)
+    )
+    ax.text(sx, sy, "Σ", ha="center", va="center", fontsize=10)
+    ax.text(sx - 0.035, sy - 0.14, "−", fontsize=11)
+    dx = r / width
+    labels = {
+        "controller": "Controller\n(policy or control law)",
+        "plant": f"Robot (MuJoCo)\n{sc.iteration_seconds * 1000:g} ms per iteration",
+        "sensor": f"IMU\npitch reading: {sc.pitch_reading}",
+    }
+    boxes = {
+        "controller": _box(ax, (0.42, sy), labels["controller"], w=0.22, h=0.26, colour="#f6e3c7"),
+        "plant": _box(ax, (0.74, sy), labels["plant"], w=0.22, h=0.26),
+        "sensor": _box(ax, (0.58, 0.16), labels["sensor"], w=0.22, h=0.24, colour="#e0f0d8"),
+    }
+    _arrow(ax, (0.0, sy), (sx - dx, sy), "set point 0°", at=(0.06, sy + 0.1))
+    _arrow(ax, (sx + dx, sy), _edge(boxes["controller"], "l"), "error")
+    _arrow(ax, _edge(boxes["controller"], "r"), _edge(boxes["plant"], "l"), "v (m/s)")
+    _arrow(ax, _edge(boxes["plant"], "r"), (1.0, sy), "pitch θ")
+    _arrow(
+        ax, (0.93, sy), _edge(boxes["sensor"], "r"), connection="angle,angleA=-90,angleB=0,rad=0"
+    )
+    _arrow(
+        ax,
+        _edge(boxes["sensor"], "l"),
+        (sx, sy - r / (0.9 * height)),
+        connection="angle,angleA=180,angleB=-90,rad=0",
+    )
+    ax.text(
+        0.5,
+        0.97,
+        f"the episode ends when |reading| ≥ {sc.pitch_limit:.3g} ({sc.pitch_reading} pitch)",
+        ha="center",
+        va="top",
+        fontsize=8,
+        color="0.3",
+    )
+    fig.suptitle("Controller Block Diagram", y=0.99)
+    blocks = pd.DataFrame(
+        {"block": list(labels), "label": [v.replace("\n", " ") for v in labels.values()]}
+    )
+    return fig, blocks
+
+
+# ======================================================================================
+# Fig. 2: the robot
+# ======================================================================================
+def render_free_camera(
+    physics,
+    height: int = 480,
+    width: int = 640,
+    azimuth: float = 135.0,
+    elevation: float = -15.0,
+    distance: float = 0.55,
+) -> np.ndarray:
+    """An RGB image from a free camera looking at the chassis (``mujoco.Renderer``, EGL)."""
+    import mujoco
+
+    cam = mujoco.MjvCamera()
+    cam.type = mujoco.mjtCamera.mjCAMERA_FREE
+    cam.lookat[:] = physics.named.data.xpos["chassis"]
+    cam.azimuth, cam.elevation, cam.distance = azimuth, elevation, distance
+    with mujoco.Renderer(physics.model.ptr, height, width) as renderer:
+        renderer.update_scene(physics.data.ptr, camera=cam)
+        return renderer.render().copy()
+
+
+def robot_render(
+    scenario: str = "learnable",
+    seed: int = 0,
+    height: int = 480,
+    width: int = 640,
+    cameras: Sequence[str] = ("free", "side"),
+) -> tuple[plt.Figure, pd.DataFrame, list[np.ndarray]]:
+    """Fig. 2: offscreen MuJoCo renders of the robot at its initial pose (EGL).
+
+    Args:
+        scenario: the scenario whose model is rendered.
+        seed: draws the initial tilt.
+        height, width: image size (at most the MJCF's offscreen buffer, 480 x 640).
+        cameras: ``free`` (an oblique view of the chassis) and/or MJCF cameras
+            (``side``, ``tracking``).
+
+    Returns:
+        ``(figure, geoms, images)``: the geoms drawn (name, type, size) and the raw images.
+    """
+    import mujoco
+
+    from replication import env as env_mod
+
+    e = env_mod.load(scenario, seed=seed)
+    e.reset_reading()
+    mujoco.mj_forward(e.physics.model.ptr, e.physics.data.ptr)
+    images = [
+        render_free_camera(e.physics, height, width)
+        if c == "free"
+        else e.physics.render(height, width, camera_id=c)
+        for c in cameras
+    ]
+    setup()
+    fig, axes = plt.subplots(1, len(images), figsize=(4.8 * len(images), 3.8), squeeze=False)
+    for ax, img, cam in zip(axes[0], images, cameras, strict=True):
+        ax.imshow(img)
+        ax.set_axis_off()
+        ax.set_title(f"camera '{cam}'", fontsize=8)
+    fig.suptitle(f"MuJoCo model ({e.scenario.name}, initial pitch {e.physics.pitch():.2f}°)")
+    m = e.physics.named.model
+    geoms = pd.DataFrame(
+        [
+            {
+                "geom": g,
+                "type": int(m.geom_type[g]),
+                "size_0": float(m.geom_size[g][0]),
+                "size_1": float(m.geom_size[g][1]),
+                "size_2": float(m.geom_size[g][2]),
+            }
+            for g in ("chassis", "left_wheel", "right_wheel")
+        ]
+    )
+    return fig, geoms, images
+
+
+# ======================================================================================
+# Fig. 5: the DQN
+# ======================================================================================
+def network_layers(net_or_config) -> pd.DataFrame:
+    """Layer widths of a Q network, read from its ``nn.Linear`` modules.
+
+    Args:
+        net_or_config: a :class:`~replication.agents.QNetwork` or a
+            :class:`~replication.agents.DQNConfig` (a network is built from it).
+
+    Returns:
+        One row per layer: ``layer``, ``width``, ``activation``, ``parameters``.
+    """
+    from torch import nn
+
+    from replication.agents import DQNConfig, QNetwork
+
+    net = net_or_config
+    if isinstance(net_or_config, DQNConfig):
+        net = QNetwork(net_or_config.hidden, len(net_or_config.actions))
+    linears = [m for m in net.modules() if isinstance(m, nn.Linear)]
+    rows = [
+        {
+            "layer": "input (pitch)",
+            "width": linears[0].in_features,
+            "activation": "",
+            "parameters": 0,
+        }
+    ]
+    for i, lin in enumerate(linears):
+        last = i == len(linears) - 1
+        rows.append(
+            {
+                "layer": "output Q(s, a)" if last else f"hidden {i + 1}",
+                "width": lin.out_features,
+                "activation": "linear" if last else "ReLU",
+                "parameters": lin.in_features * lin.out_features + lin.out_features,
+            }
+        )
+    return pd.DataFrame(rows)
+
+
+def dqn_architecture(
+    configs: Mapping[str, object], actions: Sequence[float] | None = None
+) -> tuple[plt.Figure, pd.DataFrame]:
+    """Fig. 5: each network drawn neuron by neuron from its actual layer widths.
+
+    Args:
+        configs: panel title -> a ``DQNConfig`` or ``QNetwork``.
+        actions: output labels (default: the paper's 10 velocities).
+
+    Returns:
+        ``(figure, layers)`` with a ``network`` column.
+    """
+    from replication.agents import PAPER_ACTIONS
+
+    actions = PAPER_ACTIONS if actions is None else actions
+    setup()
+    fig, axes = plt.subplots(1, len(configs), figsize=(4.6 * len(configs), 4.4), squeeze=False)
+    tables = []
+    for ax, (title, cfg) in zip(axes[0], configs.items(), strict=True):
+        layers = network_layers(cfg)
+        layers.insert(0, "network", title)
+        tables.append(layers)
+        widths = layers["width"].tolist()
+        xs = np.linspace(0.08, 0.92, len(widths))
+        biggest = max(widths)
+        coords = []
+        for x, n in zip(xs, widths, strict=True):
+            ys = np.linspace(
+                0.5 - 0.42 * (n - 1) / max(biggest - 1, 1),
+                0.5 + 0.42 * (n - 1) / max(biggest - 1, 1),
+                n,
+            )
+            coords.append((x, ys))
+        for (x0, y0), (x1, y1) in zip(coords[:-1], coords[1:], strict=True):
+            for a in y0:
+                ax.plot([x0, x1], np.c_[np.full_like(y1, a), y1].T, color="0.6", lw=0.25, alpha=0.5)
+        radius = min(0.012, 0.35 / biggest)
+        for k, ((x, ys), row) in enumerate(zip(coords, layers.itertuples(), strict=True)):
+            colour = "#f6e3c7" if k == 0 else ("#e0f0d8" if k == len(coords) - 1 else "#dbe8f6")
+            for y in ys:
+                ax.add_patch(plt.Circle((x, y), radius, fc=colour, ec="0.25", lw=0.5, zorder=3))
+            caption = f"{row.layer}\n{row.width}" + (f" {row.activation}" if row.activation else "")
+            ax.text(x, 0.02, caption, ha="center", va="bottom", fontsize=7)
+        x_out, y_out = coords[-1]
+        if len(y_out) == len(actions):
+            for y, a in zip(y_out[::-1], actions, strict=True):
+                ax.text(x_out + 0.03, y, f"{a:g}", va="center", fontsize=6)
+        ax.set_xlim(0, 1.02)
+        ax.set_ylim(0, 1)
+        ax.set_aspect("auto")
+        ax.set_axis_off()
+        n_params = int(layers["parameters"].sum())
+        ax.set_title(f"{title}\n{n_params} parameters", fontsize=9)
+    fig.suptitle("Sample Deep Q Network Architecture")
+    fig.tight_layout(rect=(0, 0, 1, 0.93))
+    return fig, pd.concat(tables, ignore_index=True)
+
+
+# ======================================================================================
+# Fig. 8: pitch responses
+# ======================================================================================
+def pitch_response(
+    rollouts: pd.DataFrame,
+    limit: float | None = None,
+    title: str = "Performance curve for PID, Fuzzy logic and LQR",
+    max_time: float | None = None,
+) -> tuple[plt.Figure, pd.DataFrame]:
+    """Fig. 8: true pitch against simulated time, one panel per controller, seeds faint.
+
+    Args:
+        rollouts: stacked rollout tables with ``controller`` and ``seed`` columns.
+        limit: the pitch limit, drawn dashed (true-pitch degrees).
+        title: the paper's caption.
+        max_time: crop the time axis (s).
+
+    Returns:
+        ``(figure, data)``: the plotted columns (controller, seed, time_s, pitch_true_deg).
+    """
+    setup()
+    names = list(dict.fromkeys(rollouts["controller"]))
+    ncol = min(3, len(names))
+    nrow = int(np.ceil(len(names) / ncol))
+    fig, axes = plt.subplots(
+        nrow, ncol, figsize=(3.4 * ncol, 2.6 * nrow), squeeze=False, sharex=True, sharey=True
+    )
+    palette = dict(zip(names, sns.color_palette("deep", len(names)), strict=True))
+    data = rollouts[["controller", "seed", "time_s", "pitch_true_deg"]]
+    if max_time is not None:
+        data = data[data["time_s"] <= max_time]
+    for k, name in enumerate(names):
+        ax = axes[k // ncol][k % ncol]
+        sub = data[data["controller"] == name]
+        held = []
+        for _, s in sub.groupby("seed"):
+            ax.plot(s["time_s"], s["pitch_true_deg"], color=palette[name], lw=0.8, alpha=0.6)
+            held.append(len(s))
+        if limit is not None:
+            for sgn in (-1, 1):
+                ax.axhline(sgn * limit, color="0.35", ls="--", lw=0.7)
+        ax.axhline(0.0, color="0.6", lw=0.5)
+        ax.set_title(
+            f"{name}\n(median {int(np.median(held)) if held else 0} iterations held)", fontsize=8
+        )
+        if k // ncol == nrow - 1:
+            ax.set_xlabel("Time (s)")
+        if k % ncol == 0:
+            ax.set_ylabel("Pitch (deg)")
+    for k in range(len(names), nrow * ncol):
+        axes[k // ncol][k % ncol].set_visible(False)
+    fig.suptitle(title)
+    fig.tight_layout()
+    return fig, data.reset_index(drop=True)

@@ -1,0 +1,238 @@
+"""``make replicate``: run every notebook, in order, into ``results/``.
+
+    python -m replication.pipeline                 # the paper's settings, 5 seeds
+    python -m replication.pipeline --quick         # the same pipeline, small (minutes)
+    python -m replication.pipeline --seeds 0 1 2 --scenario paper --only 02_qlearning
+
+Each notebook ``notebooks/NN_name.py`` (jupytext py:percent) is converted to a temporary
+``.ipynb`` and executed by papermill with the parameters ``scenario``, ``seeds``,
+``episodes`` and ``iterations``; the executed copy goes to ``results/notebooks/``. The
+notebooks' sweeps share the run cache (``results/runs``), so a rerun only computes what
+changed. Timings go to ``results/pipeline.json``; the report notebook reads them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import tempfile
+import time
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+from replication import paths
+
+#: The notebooks, in the order they run.
+NOTEBOOKS: tuple[str, ...] = (
+    "01_robot_model",
+    "02_qlearning",
+    "03_dqn",
+    "04_controllers",
+    "05_scenarios",
+    "06_report",
+)
+#: The paper's settings (Section IV: 1500 episodes of at most 2000 iterations), 5 seeds.
+PAPER_SETTINGS: dict[str, Any] = {
+    "scenario": "learnable",
+    "seeds": [0, 1, 2, 3, 4],
+    "episodes": 1500,
+    "iterations": 2000,
+}
+#: ``--quick``: the same pipeline in a few minutes (3 seeds, so verdicts can be computed).
+QUICK_SETTINGS: dict[str, Any] = {
+    "scenario": "learnable",
+    "seeds": [0, 1, 2],
+    "episodes": 100,
+    "iterations": 300,
+}
+#: The kernel the notebooks name (installed into the venv by the Makefile).
+KERNEL = "replication"
+
+
+def kernel_name() -> str:
+    """``replication`` if that kernel is installed, else ``python3`` (this interpreter)."""
+    try:
+        from jupyter_client.kernelspec import KernelSpecManager
+
+        if KERNEL in KernelSpecManager().find_kernel_specs():
+            return KERNEL
+    except Exception:  # noqa: BLE001 - any failure: fall back to the native kernel
+        pass
+    return "python3"
+
+
+def execute(
+    name: str,
+    parameters: Mapping[str, Any],
+    output_dir: str | Path | None = None,
+    stream: bool = True,
+    timeout: int | None = None,
+) -> Path:
+    """Executes ``notebooks/<name>.py`` with papermill; returns the executed ``.ipynb``.
+
+    Args:
+        name: notebook stem, e.g. ``02_qlearning``.
+        parameters: injected after the ``parameters`` cell.
+        output_dir: default ``results/notebooks``.
+        stream: echo the cells' stdout/stderr to this process's (progress lines).
+        timeout: per-cell timeout, s (None: no limit).
+
+    Raises:
+        papermill.PapermillExecutionError: a cell failed (the executed copy, with the
+            traceback, is still written).
+    """
+    import jupytext
+    import papermill
+
+    from replication.sweep import LABEL_ENV
+
+    src = paths.NOTEBOOKS / f"{name}.py"
+    if not src.is_file():
+        raise FileNotFoundError(f"no notebook {src}; known: {', '.join(NOTEBOOKS)}")
+    out_dir = Path(output_dir) if output_dir is not None else paths.executed_notebooks()
+    out_dir.mkdir(parents=True, exist_ok=True)
+    out = out_dir / f"{name}.ipynb"
+    previous = os.environ.get(LABEL_ENV)
+    os.environ[LABEL_ENV] = name
+    try:
+        with tempfile.TemporaryDirectory(prefix="replication-nb-") as tmp:
+            ipynb = Path(tmp) / f"{name}.ipynb"
+            jupytext.write(jupytext.read(src), ipynb, fmt="ipynb")
+            papermill.execute_notebook(
+                str(ipynb),
+                str(out),
+                parameters=dict(parameters),
+                kernel_name=kernel_name(),
+                cwd=str(paths.NOTEBOOKS),
+                progress_bar=False,
+                log_output=False,
+                stdout_file=sys.stdout if stream else None,
+                stderr_file=sys.stderr if stream else None,
+                execution_timeout=timeout,
+            )
+    finally:
+        if previous is None:
+            os.environ.pop(LABEL_ENV, None)
+        else:
+            os.environ[LABEL_ENV] = previous
+    return out
+
+
+def _write_log(log: dict[str, Any]) -> None:
+    paths.pipeline_log().write_text(json.dumps(log, indent=2, sort_keys=True))
+
+
+def run(
+    settings: Mapping[str, Any], only: Sequence[str] | None = None, stream: bool = True
+) -> dict[str, Any]:
+    """Runs the notebooks in order; returns the timing log (also ``results/pipeline.json``)."""
+    from replication import sweep
+
+    sweep.check_parameters(
+        scenario=settings["scenario"],
+        seeds=list(settings["seeds"]),
+        episodes=settings["episodes"],
+        iterations=settings["iterations"],
+    )
+    names = list(only) if only else list(NOTEBOOKS)
+    unknown = [n for n in names if n not in NOTEBOOKS]
+    if unknown:
+        raise SystemExit(f"unknown notebook(s) {unknown}; known: {', '.join(NOTEBOOKS)}")
+    t0 = time.perf_counter()
+    log: dict[str, Any] = {
+        "settings": dict(settings),
+        "notebooks": {},
+        "started_unix": time.time(),
+        "results": str(paths.results()),
+    }
+    _write_log(log)
+    for i, name in enumerate(names, 1):
+        print(f"\n=== [{i}/{len(names)}] {name} ===", flush=True)
+        t = time.perf_counter()
+        execute(name, settings, stream=stream)
+        log["notebooks"][name] = time.perf_counter() - t
+        log["total_s"] = time.perf_counter() - t0
+        _write_log(log)
+        print(f"=== [{i}/{len(names)}] {name}: {log['notebooks'][name]:.1f} s ===", flush=True)
+    return log
+
+
+def where(results: Path | None = None) -> str:
+    """A short listing of what the pipeline wrote."""
+    root = results or paths.results()
+
+    def count(sub: str, pattern: str) -> str:
+        d = root / sub
+        files = sorted(d.glob(pattern)) if d.is_dir() else []
+        return f"{len(files)} file{'s' if len(files) != 1 else ''}"
+
+    lines = [
+        f"results:     {root}",
+        f"report:      {root / 'REPORT.md'}",
+        f"figures:     {root / 'figures'}  ({count('figures', '*.png')} as PNG; PDF and data beside)",
+        f"recordings:  {root / 'recordings'}  ({count('recordings', '*.rrd')}; `make view RRD=...`)",
+        f"notebooks:   {root / 'notebooks'}  ({count('notebooks', '*.ipynb')} executed)",
+        f"runs cache:  {root / 'runs'}  ({count('runs', '[0-9a-f]*')})",
+    ]
+    return "\n".join(lines)
+
+
+def _parse_seeds(values: Sequence[str]) -> list[int]:
+    out = []
+    for v in values:
+        for part in v.replace(",", " ").split():
+            try:
+                out.append(int(part))
+            except ValueError:
+                raise SystemExit(f"--seeds: {part!r} is not an integer") from None
+    return out
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Command-line entry point (``make replicate``)."""
+    ap = argparse.ArgumentParser(
+        prog="python -m replication.pipeline", description=__doc__.split("\n\n")[0]
+    )
+    ap.add_argument(
+        "--quick", action="store_true", help="small settings: the same pipeline in minutes"
+    )
+    ap.add_argument("--seeds", nargs="*", default=None, help="seeds, e.g. '0 1 2' or 0,1,2")
+    ap.add_argument("--scenario", default=None, help="scenario for the figures and the report")
+    ap.add_argument("--episodes", type=int, default=None, help="training episodes per run")
+    ap.add_argument("--iterations", type=int, default=None, help="iteration cap per episode")
+    ap.add_argument(
+        "--only", nargs="*", default=None, help=f"run only these of {', '.join(NOTEBOOKS)}"
+    )
+    ap.add_argument("--quiet", action="store_true", help="do not echo the notebooks' output")
+    args = ap.parse_args(argv)
+    settings = dict(QUICK_SETTINGS if args.quick else PAPER_SETTINGS)
+    if args.seeds:
+        settings["seeds"] = _parse_seeds(args.seeds)
+    for k in ("scenario", "episodes", "iterations"):
+        if getattr(args, k) is not None:
+            settings[k] = getattr(args, k)
+    print(f"replicate: {settings} -> {paths.results()}", flush=True)
+    t0 = time.perf_counter()
+    try:
+        run(settings, only=args.only, stream=not args.quiet)
+    except Exception as err:  # noqa: BLE001 - report where to look, then fail
+        print(
+            f"\nreplicate FAILED after {time.perf_counter() - t0:.0f} s: {type(err).__name__}: {err}",
+            file=sys.stderr,
+        )
+        print(
+            f"executed notebooks (with tracebacks) are in {paths.executed_notebooks()}",
+            file=sys.stderr,
+        )
+        return 1
+    total = time.perf_counter() - t0
+    print("\n" + where())
+    print(f"total wall time: {total:.0f} s ({total / 60:.1f} min)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

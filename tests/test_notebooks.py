@@ -1,0 +1,179 @@
+"""Every notebook executes under papermill with tiny parameters and writes its figures and data.
+
+The notebooks run in order in one temporary results tree (``REPLICATION_RESULTS``), so later
+notebooks find earlier runs in the cache, as in ``make replicate``. Runs train in-process
+(``REPLICATION_WORKERS=1``): for runs this small, worker start-up would dominate.
+"""
+
+from __future__ import annotations
+
+import ast
+import json
+import os
+
+import jupytext
+import pandas as pd
+import pytest
+
+from replication import experiments, paths, pipeline, scenarios
+
+TINY = {"scenario": "learnable", "seeds": [0], "episodes": 3, "iterations": 100}
+REQUIRED = ("scenario", "seeds", "episodes", "iterations")
+
+
+def _fig(name: str, data: bool = True, seeds: bool = False) -> list[str]:
+    out = [f"figures/{name}.png", f"figures/{name}.pdf"]
+    if data:
+        out.append(f"figures/{name}.csv")
+    if seeds:
+        out.append(f"figures/{name}.seeds.parquet")
+    return out
+
+
+OUTPUTS = {
+    "01_robot_model": [
+        *_fig("fig1_model_block_diagram"),
+        *_fig("fig2_mujoco_model"),
+        *_fig("fig3_controller_block_diagram"),
+    ],
+    "02_qlearning": [
+        *_fig("fig4_qlearning", seeds=True),
+        *_fig("fig4_qlearning_moving_average", seeds=True),
+        "data/02_qlearning_episodes.parquet",
+        "recordings/02_qlearning.rrd",
+    ],
+    "03_dqn": [
+        *_fig("fig5_dqn_architecture"),
+        *_fig("fig6_dqn_run1", seeds=True),
+        *_fig("fig7_dqn_run2", seeds=True),
+        *_fig("fig7_dqn_run2_moving_average", seeds=True),
+        "data/03_dqn_run1_episodes.parquet",
+        "recordings/03_dqn.rrd",
+    ],
+    "04_controllers": [
+        *_fig("fig8_controllers", seeds=True),
+        "data/04_controllers_rollouts.parquet",
+        "data/04_controllers_summary.csv",
+        "recordings/04_controllers.rrd",
+    ],
+    "05_scenarios": [
+        *_fig("fig_scenarios", seeds=True),
+        "data/05_scenarios_episodes.parquet",
+        "data/05_scenarios_summary.csv",
+        "recordings/05_scenarios.rrd",
+    ],
+    "06_report": ["REPORT.md", "data/06_claims.csv", "recordings/learning_curves.rrd"],
+}
+
+
+@pytest.fixture(scope="module")
+def results(tmp_path_factory):
+    root = tmp_path_factory.mktemp("results")
+    saved = {k: os.environ.get(k) for k in (paths.RESULTS_ENV, "REPLICATION_WORKERS")}
+    os.environ[paths.RESULTS_ENV] = str(root)
+    os.environ["REPLICATION_WORKERS"] = "1"
+    yield root
+    for k, v in saved.items():
+        if v is None:
+            os.environ.pop(k, None)
+        else:
+            os.environ[k] = v
+
+
+def _cells(name: str):
+    return jupytext.read(paths.NOTEBOOKS / f"{name}.py").cells
+
+
+# --- static checks: thin notebooks -----------------------------------------------------------
+@pytest.mark.parametrize("name", pipeline.NOTEBOOKS)
+def test_notebook_is_thin(name):
+    cells = _cells(name)
+    tagged = [c for c in cells if "parameters" in c.metadata.get("tags", [])]
+    assert len(tagged) == 1, "exactly one parameters cell"
+    params = {}
+    for node in ast.parse(tagged[0].source).body:
+        assert isinstance(node, ast.AnnAssign), (
+            f"parameters cell: only annotated literals ({ast.dump(node)})"
+        )
+        params[node.target.id] = ast.literal_eval(node.value)  # raises unless a literal
+    assert set(REQUIRED) <= set(params)
+    assert params["scenario"] in scenarios.names()
+    for line in tagged[0].source.splitlines():
+        assert "#" in line, f"parameter without a comment: {line}"
+    for cell in cells:
+        if cell.cell_type != "code":
+            continue
+        for node in ast.walk(ast.parse(cell.source)):
+            assert not isinstance(
+                node, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef, ast.Lambda)
+            ), f"{name}: definitions belong in the package"
+    # The cell after the parameters validates them through the package.
+    after = cells[cells.index(tagged[0]) + 1].source
+    assert "sweep.check_parameters(" in after
+
+
+# --- execution -------------------------------------------------------------------------------
+@pytest.mark.parametrize("name", pipeline.NOTEBOOKS)
+def test_notebook_executes_and_writes_its_outputs(name, results):
+    out = pipeline.execute(name, TINY, stream=False, timeout=600)
+    assert out == results / "notebooks" / f"{name}.ipynb"
+    nb = json.loads(out.read_text())
+    errors = [
+        o for c in nb["cells"] for o in c.get("outputs", []) if o.get("output_type") == "error"
+    ]
+    assert not errors
+    missing = [p for p in OUTPUTS[name] if not (results / p).is_file()]
+    assert not missing, f"{name} did not write {missing}"
+    for p in OUTPUTS[name]:
+        assert (results / p).stat().st_size > 0
+    # The numbers behind the figures.
+    if name == "02_qlearning":
+        table = pd.read_parquet(results / "data/02_qlearning_episodes.parquet")
+        assert len(table) == 3 * 1 * 3  # alphas x seeds x episodes
+        assert sorted(table["alpha"].unique()) == [0.65, 0.7, 0.8]
+        assert (table["length"] <= 100).all() and (table["max_iterations"] == 100).all()
+        fig4 = pd.read_csv(results / "figures/fig4_qlearning.csv")
+        assert list(fig4.columns) == ["alpha", "episode", "mean", "ci_lo", "ci_hi", "n_seeds"]
+        merged = fig4.merge(table, on=["alpha", "episode"])
+        assert (merged["mean"] == merged["return"]).all()  # one seed: the mean is the run
+    if name == "04_controllers":
+        summary = pd.read_csv(results / "data/04_controllers_summary.csv")
+        assert {"PID", "fuzzy P", "LQR (authors)"} <= set(summary["controller"])
+        assert any(c.startswith("DQN") for c in summary["controller"])
+        assert (summary["iterations"] <= 100).all()
+    if name == "05_scenarios":
+        table = pd.read_parquet(results / "data/05_scenarios_episodes.parquet")
+        variants = experiments.scenario_variants([], True, "learnable")
+        assert set(table["variant"]) == set(variants)
+        assert table["learner"].nunique() == len(experiments.SCENARIO_LEARNERS)
+    if name == "06_report":
+        body = (results / "REPORT.md").read_text()
+        assert "| Q1 | Fig. 4 |" in body and "episodes = `3`" in body
+        claims = pd.read_csv(results / "data/06_claims.csv")
+        assert set(claims["verdict"]) == {"inconclusive"}  # one seed decides nothing
+
+
+@pytest.mark.parametrize(
+    "name, bad, needle",
+    [
+        ("02_qlearning", {"alphas": [0.7, 1.5]}, "parameter 'alphas' is [0.7, 1.5]"),
+        ("03_dqn", {"seeds": []}, "parameter 'seeds' is []"),
+    ],
+)
+def test_bad_parameter_fails_at_the_top(name, bad, needle, results, tmp_path):
+    import papermill
+
+    with pytest.raises(papermill.PapermillExecutionError) as err:
+        pipeline.execute(name, {**TINY, **bad}, output_dir=tmp_path, stream=False, timeout=300)
+    assert needle in str(err.value)
+    nb = json.loads((tmp_path / f"{name}.ipynb").read_text())
+    code = [c for c in nb["cells"] if c["cell_type"] == "code"]
+    failed = [
+        i
+        for i, c in enumerate(code)
+        if any(o.get("output_type") == "error" for o in c.get("outputs", []))
+    ]
+    injected = next(
+        i for i, c in enumerate(code) if "injected-parameters" in c["metadata"].get("tags", [])
+    )
+    assert failed == [injected + 1]  # the validation cell, before any computation

@@ -1,0 +1,296 @@
+"""The report: the verdict rule on constructed cases, the claims on fixture data, the Markdown."""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import re
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from replication import experiments, paths, report, scenarios
+from replication.report import Interval, verdict
+
+CAP = 100  # fixture runs use a 100-iteration cap: the paper's rewards scale by 100/2000
+EPISODES = 1500
+
+
+# --- the rule -------------------------------------------------------------------------------
+@pytest.mark.parametrize(
+    "lo, hi, target, n, expected",
+    [
+        (100.0, 300.0, report.at_most(400), 5, "reproduced"),  # inside
+        (500.0, math.inf, report.at_most(400), 5, "not reproduced"),  # wholly outside
+        (300.0, 500.0, report.at_most(400), 5, "inconclusive"),  # straddles
+        (400.0, 400.0, report.at_most(400), 5, "reproduced"),  # closed end included
+        (0.0, 0.0, report.greater_than(0.0), 5, "not reproduced"),  # open end excluded
+        (0.0, 5.0, report.greater_than(0.0), 5, "inconclusive"),
+        (0.0, 0.0, report.equal_to(0.0), 3, "reproduced"),
+        (0.0, 0.4, report.equal_to(0.0), 3, "inconclusive"),
+        (100.0, 300.0, report.at_most(400), 2, "inconclusive"),  # too few seeds
+        (math.nan, math.nan, report.at_most(400), 5, "inconclusive"),  # no data
+        (math.inf, math.inf, report.at_most(400), 5, "not reproduced"),  # never, in every seed
+        (80.0, 95.0, report.near(87.5), 3, "reproduced"),
+        (70.0, 95.0, report.near(87.5), 3, "inconclusive"),
+    ],
+)
+def test_verdict_rule(lo, hi, target, n, expected):
+    assert verdict(lo, hi, target, n)[0] == expected
+
+
+def test_short_runs_with_censored_seeds_decide_nothing():
+    # Inside the claim, but a seed has not shown the event and the runs are too short.
+    v, why = verdict(10.0, 20.0, report.at_most(400), 5, short_and_censored=True)
+    assert v == "inconclusive" and "horizon" in why
+
+
+def test_intervals():
+    assert report.near(1750).describe() == "in [1575, 1925]"
+    assert report.between(50, 60).scaled(CAP / 2000).describe() == "in [2.25, 3.3]"
+    assert report.at_most(400).describe() == "<= 400"
+    assert report.greater_than(0).describe() == "> 0"
+    assert report.equal_to(0).describe() == "= 0"
+    assert Interval(1, 2).meets(2, 3) and not Interval(1, 2, hi_closed=False).meets(2, 3)
+
+
+def test_bootstrap_ci():
+    assert report.bootstrap_ci([4.0, 4.0, 4.0]) == (4.0, 4.0, 4.0)
+    assert report.bootstrap_ci([7.0]) == (7.0, 7.0, 7.0)
+    assert all(math.isnan(x) for x in report.bootstrap_ci([]))
+    mean, lo, hi = report.bootstrap_ci([1.0, 2.0, 3.0, 4.0, 5.0])
+    assert mean == 3.0 and 1.0 <= lo < 3.0 < hi <= 5.0
+    # The same seed gives the same interval; the interval ends are resampled means.
+    assert report.bootstrap_ci([1.0, 2.0, 3.0, 4.0, 5.0]) == (mean, lo, hi)
+    assert (lo * 5).is_integer() and (hi * 5).is_integer()
+    # A never-seen event (inf) makes the upper end infinite, not NaN.
+    m, lo, hi = report.bootstrap_ci([10.0, 20.0, math.inf])
+    assert m == math.inf and lo >= 10.0 and hi == math.inf
+
+
+# --- fixture data ---------------------------------------------------------------------------
+def _run(kind, hidden, gamma, alpha, seed, full, returns=None):
+    """A tidy run table: ``full`` marks full-length episodes, others return ``returns``."""
+    full = np.asarray(full, dtype=bool)
+    n = len(full)
+    r = (
+        np.full(n, 5.0)
+        if returns is None
+        else np.broadcast_to(np.asarray(returns, dtype=float), (n,)).copy()
+    )
+    ret = np.where(full, float(CAP), r)
+    return pd.DataFrame(
+        {
+            "key": f"{kind}-{hidden}-{gamma}-{alpha}-{seed}",
+            "kind": kind,
+            "scenario": "learnable",
+            "overrides": "",
+            "max_iterations": CAP,
+            "seed": seed,
+            "alpha": alpha,
+            "gamma": gamma,
+            "hidden": hidden,
+            "episode": np.arange(n),
+            "return": ret,
+            "length": np.where(full, CAP, ret + 1).astype(int),
+            "terminated": ~full,
+            "truncated": full,
+            "diverged": False,
+        }
+    )
+
+
+def _from(first: int | None, n: int = EPISODES, alternate: bool = False) -> np.ndarray:
+    """Full from episode number ``first`` (from 1) on; every other one if ``alternate``."""
+    full = np.zeros(n, dtype=bool)
+    if first is not None:
+        full[first - 1 :] = True
+        if alternate:
+            full[first::2] = False
+    return full
+
+
+@pytest.fixture(scope="module")
+def training() -> pd.DataFrame:
+    runs = []
+    for seed, (q07, q08, d65, d2_07, d2_08) in enumerate(
+        [(101, 51, 150, 31, 100), (151, 61, 160, 25, 300), (201, 71, 170, 40, None)]
+    ):
+        runs.append(_run("qlearning", "", 0.999, 0.7, seed, _from(q07, alternate=True)))
+        runs.append(_run("qlearning", "", 0.999, 0.8, seed, _from(q08)))
+        runs.append(_run("qlearning", "", 0.999, 0.65, seed, _from(None)))
+        d65_returns = np.where(np.arange(EPISODES) < 100, 88.0, 50.0)  # 1750 * 100 / 2000 = 87.5
+        runs.append(_run("dqn", "20x20", 0.999, 0.65, seed, _from(d65), d65_returns))
+        runs.append(_run("dqn", "20x20", 0.999, 0.7, seed, _from(None), 55.0))  # "about 50-60"
+        runs.append(_run("dqn", "20x20", 0.999, 0.8, seed, _from(None), 40.0))
+        runs.append(_run("dqn", "40x40", 0.9, 0.7, seed, _from(d2_07)))
+        runs.append(_run("dqn", "40x40", 0.9, 0.8, seed, _from(d2_08)))
+    return pd.concat(runs, ignore_index=True)
+
+
+def _rollout(controller, seed, held, cap=CAP):
+    n = min(held + 1, cap)
+    it = np.arange(1, n + 1)
+    terminated = held < cap
+    return pd.DataFrame(
+        {
+            "controller": controller,
+            "seed": seed,
+            "iteration": it,
+            "time_s": it * 0.001,
+            "pitch_true_deg": np.linspace(0, 5.5 if terminated else 1.0, n),
+            "command_m_s": 1.0,
+            "reward": np.r_[np.ones(n - 1), 0.0 if terminated else 1.0],
+            "terminated": np.r_[np.zeros(n - 1, bool), terminated],
+            "truncated": np.r_[np.zeros(n - 1, bool), not terminated],
+        }
+    )
+
+
+@pytest.fixture(scope="module")
+def rollouts() -> pd.DataFrame:
+    parts = []
+    for seed, lqr in enumerate([10, 20, 30]):
+        parts += [
+            _rollout("PID", seed, CAP),
+            _rollout("fuzzy P", seed, CAP),
+            _rollout("LQR (authors)", seed, lqr),
+        ]
+    out = pd.concat(parts, ignore_index=True)
+    out.attrs["scenario"] = "learnable"
+    return out
+
+
+EXPECTED = {
+    "Q1": "reproduced",  # first full at 101, 151, 201 <= 400
+    "Q2": "reproduced",
+    "Q3": "reproduced",  # alpha 0.65 never reaches the cap in 1500 episodes
+    "Q4": "reproduced",  # 0.7 fails every other episode after its first full one, 0.8 never
+    "D1": "reproduced",  # 88 in [78.75, 96.25]
+    "D2": "reproduced",  # 150-170 <= 200
+    "D3": "reproduced",  # 55 in [45, 66]: short episodes do not scale with the cap
+    "D4": "not reproduced",  # 40 < 45
+    "D5": "reproduced",
+    "D6": "inconclusive",  # 100, 300, never: the interval straddles 200
+    "N1": "reproduced",  # 31, 25, 40 in [15.5, 62]
+    "N2": "reproduced",  # every seed is full from episode 40 at the latest, so from 45 on
+    "C1": "reproduced",  # PID holds 100, LQR 10-30
+    "C2": "not reproduced",  # fuzzy holds as long as PID: the difference is 0, not > 0
+    "C3": "reproduced",
+}
+
+
+def test_claims_on_fixture_data(training, rollouts):
+    claims = report.evaluate_claims(training, rollouts, n_boot=2000)
+    got = dict(zip(claims["id"], claims["verdict"], strict=True))
+    assert got == EXPECTED
+    row = claims.set_index("id")
+    assert row.loc["Q1", "mean"] == pytest.approx((101 + 151 + 201) / 3)
+    assert row.loc["Q1", "per_seed"] == "0: 101, 1: 151, 2: 201"
+    assert row.loc["Q4", "mean"] == pytest.approx(0.5, abs=0.01)
+    assert row.loc["D1", "target"] == "in [78.75, 96.25]"  # 1750 scaled to a 100-iteration cap
+    assert row.loc["D3", "target"] == "in [45, 66]"  # not scaled
+    assert row.loc["D6", "ci_hi"] == math.inf
+    assert row.loc["C1", "mean"] == pytest.approx(80.0)
+    assert (row["n_seeds"].drop(["Q4"]) == 3).all()
+    assert set(row["scenario"]) == {"learnable"}
+
+
+def test_every_claim_of_the_reference_is_covered():
+    ids = {c.id for c in report.CLAIMS}
+    assert ids == set(EXPECTED)
+    assert all(c.measure in report.MEASURES for c in report.CLAIMS)
+
+
+def test_short_runs_and_few_seeds_are_inconclusive(training, rollouts):
+    short = training[training["episode"] < 50]  # nobody's first full Q-learning episode yet
+    claims = report.evaluate_claims(short, rollouts, n_boot=500).set_index("id")
+    assert claims.loc["Q1", "verdict"] == "inconclusive"
+    assert "horizon" in claims.loc["Q1", "reason"]
+    assert claims.loc["Q3", "verdict"] == "inconclusive"  # "never" needs the full 1500
+    one = report.evaluate_claims(
+        training[training["seed"] == 0], rollouts[rollouts["seed"] == 0], n_boot=500
+    )
+    assert set(one["verdict"]) == {"inconclusive"}
+    assert one.set_index("id").loc["Q1", "reason"] == "1 seed < 3"
+
+
+def test_measures():
+    run = _run("qlearning", "", 0.999, 0.7, 0, _from(3, n=10))
+    assert report.first_full_episode(run) == (3.0, False)
+    assert report.first_full_episode(_run("qlearning", "", 0.999, 0.7, 0, _from(None, n=10))) == (
+        math.inf,
+        True,
+    )
+    assert report.ever_full(run) == (1.0, False)
+    assert report.full_fraction_from(run, 5) == (1.0, False)
+    assert report.full_fraction_last(run, 4) == (1.0, False)
+    assert report.full_fraction_last(run, 40) == (0.8, True)
+    assert report.mean_return_first(run, 2) == (5.0, False)
+    assert report.instability(run) == (0.0, False)
+    alt = _run("qlearning", "", 0.999, 0.7, 0, _from(1, n=9, alternate=True))
+    assert report.instability(alt) == (0.5, False)
+
+
+def test_identical_across_finds_parameters_without_effect(training):
+    # Fixture: 20x20 alphas differ (88/55/40), 40x40 alphas differ in their first full episode.
+    assert report.identical_across(training, "alpha").empty
+    same = pd.concat(
+        [_run("dqn", "8x8", 0.9, a, s, _from(10 + s, n=30)) for a in (0.6, 0.9) for s in (0, 1)],
+        ignore_index=True,
+    )
+    found = report.identical_across(same, "alpha")
+    assert len(found) == 1
+    assert found.iloc[0]["alpha"] == [0.6, 0.9] and found.iloc[0]["seeds"] == [0, 1]
+    assert report.markdown_table(found).splitlines()[-1].endswith("| 0.6, 0.9 | 0, 1 |")
+    differs = same.copy()
+    differs.loc[
+        (differs["alpha"] == 0.9) & (differs["seed"] == 1) & (differs["episode"] == 0), "length"
+    ] = 3
+    assert report.identical_across(differs, "alpha").empty
+
+
+# --- the document ---------------------------------------------------------------------------
+def test_report_markdown(training, rollouts, tmp_path):
+    claims = report.evaluate_claims(training, rollouts, n_boot=500)
+    controllers = experiments.rollout_summary(rollouts)
+    runs = pd.DataFrame({"wall_time_s": [2.0, 3.0], "iterations": [1000, 4000], "host": ["a", "a"]})
+    prov = report.provenance(
+        [0, 1, 2], runs, {"notebooks": {"02_qlearning": 12.0}, "total_s": 30.0}
+    )
+    text = report.build(
+        claims,
+        training,
+        controllers,
+        {"scenario": "learnable", "seeds": [0, 1, 2], "episodes": EPISODES, "iterations": CAP},
+        prov,
+        figures=[paths.results() / "figures" / "fig4_qlearning.png"],
+    )
+    path = report.write(text, tmp_path / "REPORT.md")
+    body = path.read_text()
+    assert body.startswith("# Replication report")
+    counts = {v: sum(x == v for x in EXPECTED.values()) for v in report.VERDICTS}
+    assert counts == {"reproduced": 12, "not reproduced": 2, "inconclusive": 1}
+    assert "**Verdicts:** 12 reproduced, 2 not reproduced, 1 inconclusive, of 15 claims." in body
+    for cid in EXPECTED:
+        assert re.search(rf"^\| {cid} \|", body, re.M), cid
+    assert "| Q1 | Fig. 4 |" in body and "101, 1: 151, 2: 201" in body
+    # The discrepancy table has one column per registered scenario, read from the registry.
+    header = next(line for line in body.splitlines() if line.startswith("| item |"))
+    for name in scenarios.REGISTRY:
+        assert f"`{name}`" in header
+    row = next(line for line in body.splitlines() if line.startswith("| pitch the agents read"))
+    cells = [c.strip() for c in row.strip("|").split("|")]
+    cols = [c.strip() for c in header.strip("|").split("|")]
+    for name, sc in scenarios.REGISTRY.items():
+        assert cells[cols.index(f"`{name}`")] == sc.pitch_reading
+    assert len(report.DISCREPANCIES) >= 12
+    # Provenance: the lock's hash, the machine, the sweep's speed.
+    lock_hash = hashlib.sha256(paths.ENVIRONMENT_LOCK.read_bytes()).hexdigest()
+    assert f"environment lock sha256: `{lock_hash}`" in body
+    assert re.search(r"git commit: `[0-9a-f]{40}", body)
+    assert "sweep: 2 runs, 5.0 s of compute, 5000 iterations, 1000 iterations/s" in body
+    assert "pipeline: 02_qlearning 12 s; total 30 s" in body
+    assert "[fig4_qlearning.png](figures/fig4_qlearning.png)" in body
+    assert "| PID | 3 | 100 | 100 |" in body

@@ -1,0 +1,296 @@
+"""The sweep: keys, validation before anything runs, atomic resumable caching, Dask = local."""
+
+from __future__ import annotations
+
+import json
+import os
+import socket
+import subprocess
+import sys
+import textwrap
+
+import pandas as pd
+import pytest
+
+from replication import sweep
+from replication.sweep import RunSpec, SweepError
+
+# Tiny runs: 5 episodes of at most 50 iterations (milliseconds each for Q-learning).
+TINY = {"scenario": "learnable", "episodes": 5, "iterations": 50}
+
+
+def _specs(alphas=(0.7, 0.8), seeds=(0, 1)) -> list[RunSpec]:
+    return sweep.grid(
+        "qlearning", seeds=list(seeds), vary={"alpha": list(alphas)}, gamma=0.999, **TINY
+    )
+
+
+def _comparable(table: pd.DataFrame) -> pd.DataFrame:
+    """Everything but the wall-clock column, in a canonical order."""
+    t = table.drop(columns=["wall_time_s"]).sort_values(["key", "episode"]).reset_index(drop=True)
+    return t
+
+
+def _dirs(root):
+    return sorted(p.name for p in root.iterdir()) if root.exists() else []
+
+
+# --- keys --------------------------------------------------------------------------------
+def test_key_hashes_the_resolved_config():
+    a = RunSpec.make("qlearning", "learnable", 10, 0, alpha=0.8)
+    # alpha 0.8 is QLearningConfig's default: naming it or not is the same run.
+    assert RunSpec.make("qlearning", "learnable", 10, 0).key == a.key
+    assert RunSpec.make("qlearning", "learnable", 10, 0, alpha=0.7).key != a.key
+    assert RunSpec.make("qlearning", "learnable", 10, 1, alpha=0.8).key != a.key
+    assert RunSpec.make("qlearning", "learnable", 11, 0, alpha=0.8).key != a.key
+    assert (
+        RunSpec.make("qlearning", "learnable", 10, 0, {"max_iterations": 99}, alpha=0.8).key
+        != a.key
+    )
+    assert len(a.key) == 12 and all(c in "0123456789abcdef" for c in a.key)
+    # Round trip through the plain-data form (what workers receive).
+    assert RunSpec.from_dict(json.loads(json.dumps(a.to_dict()))) == a
+
+
+def test_grid_is_the_product_of_vary_and_seeds():
+    specs = sweep.grid(
+        "dqn", seeds=[3, 4], vary={"alpha": [0.65, 0.7, 0.8]}, hidden=(20, 20), **TINY
+    )
+    assert len(specs) == 6
+    assert [s.seed for s in specs] == [3, 4] * 3
+    assert {s.agent_fields["alpha"] for s in specs} == {0.65, 0.7, 0.8}
+    assert all(s.agent_fields["hidden"] == (20, 20) for s in specs)
+    assert all(s.scenario_config().max_iterations == 50 for s in specs)
+    assert len({s.key for s in specs}) == 6
+
+
+# --- validation before anything runs -----------------------------------------------------
+@pytest.mark.parametrize(
+    "make, needle",
+    [
+        (
+            lambda: sweep.grid("qlearning", scenario="nope", seeds=[0], episodes=5),
+            "Unknown scenario 'nope'",
+        ),
+        (lambda: sweep.grid("qlearning", seeds=[0], episodes=5, alpha=1.5), "'alpha' is 1.5"),
+        (lambda: sweep.grid("qlearning", seeds=[], episodes=5), "parameter 'seeds' is empty"),
+        (lambda: sweep.grid("qlearning", seeds=[0], episodes=0), "'episodes' is 0"),
+        (lambda: sweep.grid("qlearning", seeds=[-1], episodes=5), "'seed' is -1"),
+        (lambda: sweep.grid("qlearning", seeds=[0], episodes=5, iterations=0), "'iterations' is 0"),
+        (
+            lambda: sweep.grid("qlearning", seeds=[0], episodes=5, vary={"alpha": []}),
+            "'alpha' to vary",
+        ),
+        (lambda: sweep.grid("sarsa", seeds=[0], episodes=5), "unknown agent kind 'sarsa'"),
+        (
+            lambda: sweep.grid("qlearning", seeds=[0], episodes=5, overrides={"torque": 1}),
+            "'torque'",
+        ),
+    ],
+)
+def test_bad_specs_fail_with_a_clear_error(make, needle):
+    with pytest.raises(SweepError) as err:
+        make()
+    assert needle in str(err.value)
+
+
+def test_run_sweep_validates_every_spec_before_running_any(tmp_path):
+    good = RunSpec.make("qlearning", "learnable", 5, 0, {"max_iterations": 50})
+    bad = RunSpec.make("qlearning", "learnable", 5, 0, alpha=2.0)
+    with pytest.raises(SweepError, match="'alpha' is 2.0"):
+        sweep.run_sweep([good, bad], root=tmp_path / "runs", progress=False)
+    assert not (tmp_path / "runs").exists()  # nothing was created, let alone trained
+    with pytest.raises(SweepError, match="no runs"):
+        sweep.run_sweep([], root=tmp_path / "runs", progress=False)
+
+
+@pytest.mark.parametrize(
+    "params, needle",
+    [
+        ({"alphas": [0.7, 1.5]}, "parameter 'alphas' is [0.7, 1.5]"),
+        ({"alpha": 0.0}, "parameter 'alpha' is 0.0"),
+        ({"seeds": []}, "parameter 'seeds' is []"),
+        ({"seeds": [0, 0]}, "distinct"),
+        ({"scenario": "gazebo"}, "parameter 'scenario' is 'gazebo'"),
+        ({"compared_scenarios": ["paper", "x"]}, "bad: 'x'"),
+        ({"episodes": 0}, "parameter 'episodes' is 0"),
+        ({"run1_hidden": [20, 0]}, "parameter 'run1_hidden'"),
+        ({"run2_gamma": 1.2}, "parameter 'run2_gamma' is 1.2"),
+        ({"include_dqn": 1}, "True or False"),
+        ({"frobnicate": 1}, "no check is defined for parameter 'frobnicate'"),
+    ],
+)
+def test_check_parameters_names_the_bad_parameter(params, needle):
+    with pytest.raises(SweepError) as err:
+        sweep.check_parameters(**params)
+    assert needle in str(err.value)
+
+
+def test_check_parameters_accepts_the_notebook_defaults():
+    ok = {
+        "scenario": "learnable",
+        "seeds": [0, 1],
+        "episodes": 1500,
+        "iterations": 2000,
+        "alphas": [0.7, 0.65, 0.8],
+        "gamma": 0.999,
+        "run1_hidden": [20, 20],
+        "moving_average": 0,
+        "compared_scenarios": [],
+        "with_ablations": True,
+        "camera_every": 0,
+    }
+    assert sweep.check_parameters(**ok) == ok
+
+
+# --- caching, resume, atomicity ------------------------------------------------------------
+def test_rerun_computes_only_missing_or_changed_runs(tmp_path):
+    root = tmp_path / "runs"
+    first = sweep.run_sweep(
+        _specs(alphas=(0.7, 0.8), seeds=(0,)), root=root, workers=1, progress=False
+    )
+    assert len(first.attrs["sweep"]["computed"]) == 2
+    mtimes = {
+        k: (root / k / "meta.json").stat().st_mtime_ns for k in first.attrs["sweep"]["computed"]
+    }
+    # Change one parameter value: only the new runs are trained, the shared one is cached.
+    second = sweep.run_sweep(
+        _specs(alphas=(0.7, 0.65), seeds=(0,)), root=root, workers=1, progress=False
+    )
+    key_07 = _specs(alphas=(0.7,), seeds=(0,))[0].key
+    assert second.attrs["sweep"]["cached"] == [key_07]
+    assert len(second.attrs["sweep"]["computed"]) == 1
+    assert (root / key_07 / "meta.json").stat().st_mtime_ns == mtimes[key_07]
+    # The tidy table carries the config columns.
+    assert {"key", "kind", "scenario", "seed", "alpha", "gamma", "hidden", "max_iterations"} <= set(
+        second.columns
+    )
+    assert sorted(second["alpha"].unique()) == [0.65, 0.7]
+    assert (second["max_iterations"] == 50).all()
+    assert (second.groupby("key")["episode"].count() == 5).all()
+
+
+_CRASH_SCRIPT = textwrap.dedent(
+    """
+    import os, sys
+    from replication import sweep
+    specs = sweep.grid("qlearning", scenario="learnable", seeds=[0, 1], episodes=5, iterations=50,
+                       vary={"alpha": [0.7, 0.8]}, gamma=0.999)
+    done = []
+    def crash(spec, path):
+        done.append(spec.key)
+        if len(done) == int(sys.argv[2]):
+            os._exit(3)   # as abrupt as a kill: no cleanup, no atexit
+    sweep.run_sweep(specs, root=sys.argv[1], workers=1, progress=False, on_result=crash)
+    """
+)
+
+
+def test_interrupted_sweep_resumes_without_recomputing(tmp_path):
+    root = tmp_path / "runs"
+    proc = subprocess.run(
+        [sys.executable, "-c", _CRASH_SCRIPT, str(root), "2"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert proc.returncode == 3, proc.stderr
+    finished = _dirs(root)
+    assert len(finished) == 2  # two complete runs, nothing half-written
+    assert all(sweep.is_complete(root / k) for k in finished)
+    assert not [n for n in finished if n.startswith(".tmp-")]
+    mtimes = {k: (root / k / "meta.json").stat().st_mtime_ns for k in finished}
+
+    resumed = sweep.run_sweep(_specs(), root=root, workers=1, progress=False)
+    assert sorted(resumed.attrs["sweep"]["cached"]) == finished
+    assert len(resumed.attrs["sweep"]["computed"]) == 2
+    assert {k: (root / k / "meta.json").stat().st_mtime_ns for k in finished} == mtimes
+
+    fresh = sweep.run_sweep(_specs(), root=tmp_path / "fresh", workers=1, progress=False)
+    pd.testing.assert_frame_equal(_comparable(resumed), _comparable(fresh))
+
+
+def test_a_failed_write_leaves_no_directory(tmp_path, monkeypatch):
+    root = tmp_path / "runs"
+    spec = _specs(alphas=(0.7,), seeds=(0,))[0]
+
+    def half_write(directory, spec, payload):
+        (directory / "spec.json").write_text("{}")
+        raise OSError("disk full")
+
+    monkeypatch.setattr(sweep, "_write_files", half_write)
+    with pytest.raises(OSError, match="disk full"):
+        sweep.run_sweep([spec], root=root, workers=1, progress=False)
+    assert _dirs(root) == []  # neither the run nor its temporary directory
+
+
+def test_stale_temporary_directories_are_removed(tmp_path):
+    root = tmp_path / "runs"
+    root.mkdir()
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    host = socket.gethostname()
+    stale = root / f".tmp-0123456789ab-{host}-{dead.pid}-abcd1234"
+    stale.mkdir()
+    (stale / "episodes.parquet").write_bytes(b"half")
+    live = root / f".tmp-0123456789ab-{host}-{os.getpid()}-abcd1234"  # ours: kept
+    live.mkdir()
+    incomplete = root / "fedcba987654"  # a run directory without meta.json
+    incomplete.mkdir()
+    removed = sweep.clean_stale(root)
+    assert sorted(p.name for p in removed) == sorted([stale.name, incomplete.name])
+    assert _dirs(root) == [live.name]
+
+
+def test_load_policy_rebuilds_the_greedy_policy(tmp_path):
+    from replication import env, rollout, train
+
+    spec = _specs(alphas=(0.8,), seeds=(0,))[0]
+    sweep.run_sweep([spec], root=tmp_path, workers=1, progress=False)
+    policy = sweep.load_policy(spec, tmp_path)
+    direct = train.train(spec.agent_config(), scenario=spec.scenario_config(), episodes=5, seed=0)
+    e = env.load(spec.scenario_config(), seed=0)
+    a = rollout.rollout(e, policy, seed=1)
+    b = rollout.rollout(e, direct.policy(), seed=1)
+    assert a["command_m_s"].tolist() == b["command_m_s"].tolist()
+
+
+# --- executors -----------------------------------------------------------------------------
+def test_dask_executor_gives_the_local_table(tmp_path):
+    distributed = pytest.importorskip("dask.distributed")
+    specs = _specs(alphas=(0.7, 0.8), seeds=(0,)) + sweep.grid(
+        "dqn",
+        seeds=[0],
+        hidden=(8, 8),
+        gamma=0.9,
+        alpha=0.7,
+        prefill=100,
+        memory=200,
+        batch=20,
+        **TINY,
+    )
+    local = sweep.run_sweep(specs, root=tmp_path / "local", workers=2, progress=False)
+    with (
+        distributed.LocalCluster(
+            n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
+        ) as cluster,
+        distributed.Client(cluster) as client,
+    ):
+        remote = sweep.run_sweep(specs, root=tmp_path / "dask", client=client, progress=False)
+    assert remote.attrs["sweep"]["executor"] == "dask"
+    assert sorted(remote.attrs["sweep"]["computed"]) == sorted(s.key for s in specs)
+    pd.testing.assert_frame_equal(_comparable(local), _comparable(remote))
+    # Only the calling process wrote: every run directory is complete and has its run.json.
+    for s in specs:
+        info = json.loads((tmp_path / "dask" / s.key / "run.json").read_text())
+        assert info["iterations"] == int(remote.loc[remote["key"] == s.key, "length"].sum())
+
+
+def test_executor_choice_follows_dask_scheduler(monkeypatch):
+    monkeypatch.delenv(sweep.DASK_ENV, raising=False)
+    assert sweep._resolve_executor(None, None, None) == "local"
+    monkeypatch.setenv(sweep.DASK_ENV, "tcp://127.0.0.1:8786")
+    assert sweep._resolve_executor(None, None, None) == "dask"
+    assert sweep._resolve_executor("local", None, None) == "local"
+    with pytest.raises(SweepError, match="'executor'"):
+        sweep._resolve_executor("slurm", None, None)
