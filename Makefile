@@ -27,7 +27,7 @@ $(STAMP): environment.lock
 venv: $(STAMP)  ## create .venv from environment.lock
 
 test: $(STAMP)  ## run the test suite (fast; the README's test command)
-	$(PY) -m pytest -q -n 2 -m "not slow"
+	$(PY) -m pytest -q -n 2 --dist loadgroup -m "not slow"
 
 test-slow: $(STAMP)  ## run the long learning checks (marked slow)
 	$(PY) -m pytest -q -m slow
@@ -43,8 +43,10 @@ format: $(STAMP)  ## ruff format + autofix
 lock:  ## regenerate environment.lock from pyproject.toml
 	$(PYTHON) tools/lock.py
 
-bench: $(STAMP)  ## speed benchmarks (ratios measured side by side)
+bench: $(STAMP)  ## speed benchmarks (ratios measured side by side; a few minutes)
 	$(PY) bench/env_speed.py
+	$(PY) bench/train_speed.py --scenario learnable
+	$(PY) bench/train_speed.py --scenario original-code
 
 clean:  ## remove the venv and caches
 	rm -rf $(VENV) .pytest_cache .ruff_cache

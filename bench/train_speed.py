@@ -1,7 +1,9 @@
 """Training speed against the bare physics, measured side by side in one run.
 
 Prints iterations/s of
-  (a) a bare ``mj_step(nstep=control_period)`` loop over the same compiled model,
+  (a) a bare ``mj_step(nstep=control_period)`` loop over the same compiled model that
+      replays, per learner, the very episodes that learner's training ran (same start
+      states, same servo targets), so both sides simulate the same physics,
   (b) Q-learning training (``train.train('qlearning')``),
   (c) DQN training with the authors' recipe (``train.train('dqn')``),
   (d) DQN training with the standard options (target network, Huber, 20 updates/episode),
@@ -23,27 +25,69 @@ import time
 import mujoco
 
 from replication import env, scenarios, train
-
-STANDARD_DQN = dict(
-    target_rule="standard", loss="huber", target_update=5, updates_per_episode=20, fit_batch=100
-)
+from replication.agents import STANDARD_DQN
 
 
-def bare(scenario: str, iterations: int, episode_length: int) -> float:
-    """Iterations/s of mj_step alone, resetting to the start state every episode_length."""
-    e = env.load(scenario, seed=0)
-    e.reset()
+class _Recorder:
+    """Wraps ``env.load`` so a training run logs each episode's start state and servo
+    targets; :func:`bare` then replays exactly that physics without the learner."""
+
+    def __init__(self):
+        self.starts: list = []
+        self.ctrls: list[list[float]] = []
+        self.env = None
+
+    def load(self, *args, **kwargs):
+        e = _LOAD(*args, **kwargs)
+        adv, reset = e.advance, e.reset_reading
+        ctrl = e.physics.data.ctrl
+
+        def advance(v):
+            out = adv(v)
+            self.ctrls[-1].append(float(ctrl[0]))
+            return out
+
+        def reset_reading():
+            r = reset()
+            self.starts.append(e.physics.get_state().copy())
+            self.ctrls.append([])
+            return r
+
+        e.advance, e.reset_reading = advance, reset_reading
+        self.env = e
+        return e
+
+
+_LOAD = env.load
+
+
+def record(kind: str, scenario: str, episodes: int, **fields) -> _Recorder:
+    """Runs one training with the recorder in place (not timed)."""
+    rec = _Recorder()
+    train.env_mod.load = rec.load
+    try:
+        train.train(kind, scenario=scenario, episodes=episodes, seed=0, **fields)
+    finally:
+        train.env_mod.load = _LOAD
+    return rec
+
+
+def bare(rec: _Recorder) -> float:
+    """Iterations/s of mj_step alone over the recorded run: same starts, same targets."""
+    e = env.load(rec.env.scenario, seed=0)
     m, d = e.physics.model.ptr, e.physics.data.ptr
-    start = e.physics.get_state().copy()
+    ctrl = e.physics.data.ctrl
     nstep = e.scenario.control_period
     step = mujoco.mj_step
-    n_ep = max(1, iterations // episode_length)
+    n = 0
     t = time.perf_counter()
-    for _ in range(n_ep):
+    for start, targets in zip(rec.starts, rec.ctrls, strict=True):
         e.physics.set_state(start)
-        for _ in range(episode_length):
+        for c in targets:
+            ctrl[0] = ctrl[1] = c
             step(m, d, nstep)
-    return n_ep * episode_length / (time.perf_counter() - t)
+        n += len(targets)
+    return n / (time.perf_counter() - t)
 
 
 def trained(kind: str, scenario: str, episodes: int, **fields) -> tuple[float, float]:
@@ -78,17 +122,16 @@ def main() -> None:
     p.add_argument("--sb3-steps", type=int, default=5000)
     p.add_argument("--rounds", type=int, default=3)
     a = p.parse_args()
-    res: dict[str, list[float]] = {k: [] for k in ("bare", "q", "dqn", "dqn_std", "sb3")}
+    keys = ("q", "bare_q", "dqn", "bare_dqn", "dqn_std", "bare_dqn_std", "sb3")
+    res: dict[str, list[float]] = {k: [] for k in keys}
     lengths: dict[str, float] = {}
+    runs = {"q": ("qlearning", {}), "dqn": ("dqn", {}), "dqn_std": ("dqn", STANDARD_DQN)}
+    recs = {k: record(kind, a.scenario, a.episodes, **f) for k, (kind, f) in runs.items()}
     for r in range(a.rounds):
-        q, lengths["q"] = trained("qlearning", a.scenario, a.episodes)
-        res["q"].append(q)
-        n_iter = int(lengths["q"] * a.episodes)
-        res["bare"].append(bare(a.scenario, n_iter, max(1, round(lengths["q"]))))
-        d, lengths["dqn"] = trained("dqn", a.scenario, a.episodes)
-        res["dqn"].append(d)
-        ds, lengths["dqn_std"] = trained("dqn", a.scenario, a.episodes, **STANDARD_DQN)
-        res["dqn_std"].append(ds)
+        for k, (kind, f) in runs.items():
+            speed, lengths[k] = trained(kind, a.scenario, a.episodes, **f)
+            res[k].append(speed)
+            res["bare_" + k].append(bare(recs[k]))
         res["sb3"].append(sb3(a.scenario, a.sb3_steps))
         print(
             f"round {r + 1}/{a.rounds}: " + ", ".join(f"{k} {v[-1]:,.0f}" for k, v in res.items())
@@ -97,17 +140,19 @@ def main() -> None:
     print(f"\nscenario {a.scenario}, {a.episodes} episodes, median of {a.rounds} rounds")
     print(f"{'loop':<34}{'iterations/s':>14}{'mean ep. length':>18}")
     labels = {
-        "bare": "(a) bare mj_step",
         "q": "(b) Q-learning training",
+        "bare_q": "    (a) bare mj_step, same physics",
         "dqn": "(c) DQN training, authors' recipe",
+        "bare_dqn": "    (a) bare mj_step, same physics",
         "dqn_std": "(d) DQN training, standard options",
+        "bare_dqn_std": "    (a) bare mj_step, same physics",
         "sb3": "(e) Stable-Baselines3 DQN (Gym)",
     }
     for k, label in labels.items():
-        print(f"{label:<34}{med[k]:>14,.0f}{lengths.get(k, float('nan')):>18.1f}")
-    print(f"\n(b)/(a) = {med['q'] / med['bare']:.2f}   goal >= 0.8")
-    print(f"(c)/(a) = {med['dqn'] / med['bare']:.2f}   goal >= 0.5")
-    print(f"(d)/(a) = {med['dqn_std'] / med['bare']:.2f}")
+        print(f"{label:<38}{med[k]:>14,.0f}{lengths.get(k, float('nan')):>18.1f}")
+    print(f"\n(b)/(a) = {med['q'] / med['bare_q']:.2f}   goal >= 0.8")
+    print(f"(c)/(a) = {med['dqn'] / med['bare_dqn']:.2f}   goal >= 0.5")
+    print(f"(d)/(a) = {med['dqn_std'] / med['bare_dqn_std']:.2f}")
     print(f"(c)/(e) = {med['dqn'] / med['sb3']:.1f}    goal >= 20")
     print(f"(d)/(e) = {med['dqn_std'] / med['sb3']:.1f}")
 

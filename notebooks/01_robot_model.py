@@ -24,7 +24,7 @@
 scenario: str = "learnable"  # registered scenario: paper, original-code, learnable, upright-com
 seeds: list = [0, 1, 2, 3, 4]  # the first seed draws the rendered initial tilt
 episodes: int = 1500  # unused here; the pipeline passes the same parameters to every notebook
-iterations: int = 2000  # iteration cap (scenario override max_iterations), shown in Fig. 3
+iterations: int = 2000  # iteration cap (scenario override max_iterations)
 render_width: int = 640  # Fig. 2 render width, pixels
 render_height: int = 480  # Fig. 2 render height, pixels
 

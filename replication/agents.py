@@ -45,6 +45,9 @@ PAPER_ACTIONS: tuple[float, ...] = (
 )
 
 UPDATE_RULES = ("watkins", "paper")
+#: Random numbers are drawn this many at a time during an episode (both learners).
+RANDOM_CHUNK = 64
+RAD2DEG = 180.0 / math.pi
 EPSILON_SCHEDULES = ("authors", "episode", "linear")
 DQN_TARGETS = ("authors", "standard")
 DQN_LOSSES = ("l1", "huber", "mse")
@@ -213,7 +216,7 @@ class Discretiser:
 
     def pitch_bin(self, x: float) -> int:
         """Bin of a pitch reading."""
-        i = int(math.floor((x - self.lo) * self.inv_width))
+        i = int((x - self.lo) * self.inv_width // 1.0)
         return 0 if i < 0 else (self.n_pitch - 1 if i >= self.n_pitch else i)
 
     def __call__(self, x: float, rate: float = 0.0) -> int:
@@ -262,22 +265,17 @@ class QLearningAgent:
         elif row[a] > row[best]:
             self.pi[s] = a
 
-    def greedy(self, s: int) -> int:
-        """The policy's action in state ``s``."""
-        return self.pi[s]
-
     def run_episode(self, e, episode: int, episodes: int) -> tuple[int, bool, bool]:
         """One training episode on environment ``e``; returns (length, terminated, truncated).
 
-        The loop is written for speed (local bindings, pre-drawn random numbers, the
-        policy table instead of an arg-max per step) and is equivalent to calling
+        The loop is written for speed (local bindings, random numbers drawn in chunks,
+        the policy table instead of an arg-max per step) and is equivalent to calling
         :meth:`update` step by step (``tests/test_agents.py`` checks it).
         """
         cfg = self.cfg
         self.epsilon = cfg.exploration.episode_start(episode, episodes, self.epsilon)
         n = e.scenario.max_iterations
-        u = self.rng.random(n).tolist()
-        ra = self.rng.integers(0, len(cfg.actions), n).tolist()
+        rng, n_a = self.rng, len(cfg.actions)
         eps, shrink = self.epsilon, cfg.exploration.per_random_action
         q, pi, V = self.q, self.pi, cfg.actions
         alpha, gamma, pen, target = cfg.alpha, cfg.gamma, cfg.penalty, self.target
@@ -285,20 +283,28 @@ class QLearningAgent:
         disc = self.disc
         use_rate = disc.n_rate > 1
         lo, inv_w, top = disc.lo, disc.inv_width, disc.n_pitch - 1
-        floor = math.floor
         advance = e.advance
         qvel = e.physics.data.qvel
         x = e.reset_reading()
-        s = disc(x, qvel[4] * 57.29577951308232) if use_rate else _bin(x, lo, inv_w, top, floor)
+        s = disc(x, qvel[4] * RAD2DEG) if use_rate else disc.pitch_bin(x)
         total = 0.0
         length = 0
         terminated = truncated = False
+        # Random numbers are drawn in chunks as the episode needs them (one uniform and
+        # one action per iteration, in order), so short episodes draw little.
+        drawn = 0
         for i in range(n):
-            if u[i] <= eps:
-                a = ra[i]
+            if i == drawn:
+                u = rng.random(RANDOM_CHUNK).tolist()
+                ra = rng.integers(0, n_a, RANDOM_CHUNK).tolist()
+                drawn += RANDOM_CHUNK
+                k = 0
+            if u[k] <= eps:
+                a = ra[k]
                 eps *= shrink
             else:
                 a = pi[s]
+            k += 1
             x, out, truncated = advance(V[a])
             length += 1
             row = q[s]
@@ -310,9 +316,11 @@ class QLearningAgent:
                     self._repair_policy(s, a, old)
                 break
             total += 1.0
-            s2 = (
-                disc(x, qvel[4] * 57.29577951308232) if use_rate else _bin(x, lo, inv_w, top, floor)
-            )
+            if use_rate:
+                s2 = disc(x, qvel[4] * RAD2DEG)
+            else:  # Discretiser.pitch_bin, inlined
+                s2 = int((x - lo) * inv_w // 1.0)
+                s2 = 0 if s2 < 0 else (top if s2 > top else s2)
             tgt = 1.0 + gamma * q[s2][pi[s2]]
             row[a] = old + alpha * (tgt - old) if watkins else old + alpha * tgt
             best = pi[s]
@@ -341,20 +349,22 @@ class QLearningAgent:
 
     def policy(self) -> GreedyQTable:
         """The greedy policy, in the controllers' call shape."""
-        return GreedyQTable(self.cfg, self.state_dict()["q"])
-
-
-def _bin(x: float, lo: float, inv_w: float, top: int, floor) -> int:
-    i = int(floor((x - lo) * inv_w))
-    return 0 if i < 0 else (top if i > top else i)
+        state = self.state_dict()
+        return GreedyQTable(self.cfg, state["q"], state["pi"])
 
 
 class GreedyQTable:
-    """Greedy policy of a Q table (arg-max, first maximum), as a controller."""
+    """Greedy policy of a Q table, as a controller.
 
-    def __init__(self, cfg: QLearningConfig, q: np.ndarray):
+    With the policy table ``pi`` the agent trained with (an arg-max of Q whose ties keep
+    the incumbent, random at first), this is exactly the training's greedy action; with
+    ``pi=None`` it is the first arg-max of Q.
+    """
+
+    def __init__(self, cfg: QLearningConfig, q: np.ndarray, pi: np.ndarray | None = None):
         self.cfg = cfg
         self.q = np.asarray(q, dtype=np.float64)
+        self.pi = None if pi is None else np.asarray(pi, dtype=np.int64)
         self.disc = Discretiser(cfg)
         self.name = f"Q-learning (alpha {cfg.alpha})"
 
@@ -369,7 +379,9 @@ class GreedyQTable:
         return self.q[self._state(e)].copy()
 
     def __call__(self, e) -> float:
-        return self.cfg.actions[int(np.argmax(self.q[self._state(e)]))]
+        s = self._state(e)
+        a = int(np.argmax(self.q[s])) if self.pi is None else int(self.pi[s])
+        return self.cfg.actions[a]
 
 
 # ======================================================================================
@@ -590,6 +602,7 @@ class DQNAgent:
         self.target = float(max_iterations if cfg.target is None else cfg.target)
         self.limit = limit
         self.loss = float("nan")
+        self.steps = 0
         self._refresh_policy()
 
     def _refresh_policy(self) -> None:
@@ -617,8 +630,7 @@ class DQNAgent:
             self.prefill(e)
         self.epsilon = cfg.exploration.episode_start(episode, episodes, self.epsilon)
         n = e.scenario.max_iterations
-        u = self.rng.random(n).tolist()
-        ra = self.rng.integers(0, len(cfg.actions), n).tolist()
+        rng, n_a = self.rng, len(cfg.actions)
         eps, shrink = self.epsilon, cfg.exploration.per_random_action
         V, cuts, acts, pen, target = cfg.actions, self.cuts, self.acts, cfg.penalty, self.target
         bis = bisect.bisect_right
@@ -628,12 +640,19 @@ class DQNAgent:
         total = 0.0
         length = 0
         terminated = truncated = False
+        drawn = 0
         for i in range(n):
-            if u[i] <= eps:
-                a = ra[i]
+            if i == drawn:  # random numbers in chunks, as in QLearningAgent.run_episode
+                u = rng.random(RANDOM_CHUNK).tolist()
+                ra = rng.integers(0, n_a, RANDOM_CHUNK).tolist()
+                drawn += RANDOM_CHUNK
+                k = 0
+            if u[k] <= eps:
+                a = ra[k]
                 eps *= shrink
             else:
                 a = acts[bis(cuts, x)]
+            k += 1
             x2, out, truncated = advance(V[a])
             length += 1
             if out:
@@ -645,14 +664,12 @@ class DQNAgent:
             add(x, a, 1.0, x2, False)
             x = x2
             if per_step:
-                for _ in range(per_step):
-                    self.train_step()
+                self.update(per_step)
                 cuts, acts = self.cuts, self.acts
             if truncated:
                 break
         self.epsilon = eps
-        for _ in range(cfg.updates_per_episode):
-            self.train_step()
+        self.update(cfg.updates_per_episode)
         if self.target_net is not None and (episode + 1) % cfg.target_update == 0:
             self.target_net.load_state_dict(self.net.state_dict())
         return length, terminated, truncated
@@ -678,8 +695,17 @@ class DQNAgent:
                 y[rows, a] = ret
         return s, y
 
+    def update(self, n: int) -> None:
+        """``n`` minibatch updates, then the greedy segments of the new weights."""
+        if n <= 0 or self.memory.size < self.cfg.batch:
+            return
+        for _ in range(n):
+            self.train_step()
+        if self.is_finite():
+            self._refresh_policy()
+
     def train_step(self) -> None:
-        """One minibatch (in ``fit_batch`` chunks); refreshes the greedy segments."""
+        """One minibatch of the replay memory, fitted in ``fit_batch`` chunks."""
         if self.memory.size < self.cfg.batch:
             return
         idx = self.memory.sample(self.rng, self.cfg.batch)
@@ -693,14 +719,13 @@ class DQNAgent:
             self.opt.step()
             total += float(loss.detach()) * len(s[chunk])
         self.loss = total / len(idx)
-        if self.is_finite():
-            self._refresh_policy()
+        self.steps += 1
 
     def is_finite(self) -> bool:
-        """False once any weight or the last loss is non-finite."""
-        if not math.isfinite(self.loss) and not math.isnan(self.loss):
+        """False once any weight, or the loss of a step taken, is non-finite."""
+        if self.steps and not math.isfinite(self.loss):
             return False
-        return all(torch.isfinite(p).all() for p in self.net.parameters())
+        return all(bool(torch.isfinite(p).all()) for p in self.net.parameters())
 
     def state_dict(self) -> dict[str, torch.Tensor]:
         """The network's state dict (load with ``torch.load(weights_only=True)``)."""
@@ -731,6 +756,18 @@ class GreedyDQN:
     def __call__(self, e) -> float:
         return self.cfg.actions[int(np.argmax(self.q_values(e)))]
 
+
+#: The standard DQN options beside the authors' recipe (used by the learning checks, the
+#: benchmark and the report's comparison): a target network copied every 5 episodes,
+#: Watkins-style targets ``r + gamma max Q_target(s')``, Huber loss, 20 minibatches of
+#: 100 per episode, one optimiser step per minibatch.
+STANDARD_DQN: dict = {
+    "target_rule": "standard",
+    "loss": "huber",
+    "target_update": 5,
+    "updates_per_episode": 20,
+    "fit_batch": 100,
+}
 
 AGENTS = {"qlearning": QLearningConfig, "dqn": DQNConfig}
 

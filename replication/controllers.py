@@ -340,7 +340,7 @@ MODEL_LQR_STATES: tuple[str, ...] = (
 # Pitch dominates; the wheel angle is weighted lightly so the robot returns to where it
 # started without trading pitch for position; the contact's vertical mode is stable and
 # left free (0). The small R lets the wheels move but keeps the commands within the
-# servo's linear range (|target - speed| < 10 rad/s at 10 N m and kv 1).
+# servo's linear range (|target - speed| < 100 rad/s at 10 N m and kv 0.1).
 Q_PITCH = 1.0
 Q_WHEEL_ANGLE = 1e-4
 Q_PITCH_RATE = 1e-2

@@ -354,6 +354,7 @@ class BalanceEnvironment(control.Environment):
         self._wheels = self._qvel[left : left + 2]
         self._hold = scenario.command_hold > 0.0
         self._hold_seconds = scenario.command_hold
+        self.advance = self._make_advance()
 
     # --- the allocation-free core -------------------------------------------------------
     def reset_reading(self) -> float:
@@ -377,26 +378,40 @@ class BalanceEnvironment(control.Environment):
     def advance(self, v: float) -> tuple[float, bool, bool]:
         """One iteration at command ``v`` m/s: returns (reading, left_limit, truncated).
 
-        This is :meth:`step` without the ``TimeStep``: the training loops call it.
+        This is :meth:`step` without the ``TimeStep``: the training loops call it. The
+        instance's ``advance`` is the closure :meth:`_make_advance` builds (the same
+        arithmetic with every lookup bound once); this method documents it.
         """
-        # Balance.apply_command, inlined (same arithmetic, same hold bookkeeping).
-        task = self._task
-        if not self._hold or not (self._data_ptr.time + 1e-9 < task._next_update):
-            if self._hold:
-                task._next_update += self._hold_seconds
-            v = MAX_COMMAND if v > MAX_COMMAND else (-MAX_COMMAND if v < -MAX_COMMAND else v)
-            ctrl = self._ctrl
-            ctrl[0] = ctrl[1] = v / model.WHEEL_RADIUS
-        _mj_step(self._model_ptr, self._data_ptr, self._nstep)
-        self._iteration += 1
-        # reading(), inlined
-        r = (
-            float(self._quat[2]) * _CODE_SCALE
-            if self._quat_y
-            else true_pitch_deg(*self._quat.tolist())
-        )
-        out = not (-self._limit < r < self._limit)
-        return r, out, (not out) and self._iteration >= self._step_limit
+        return self.advance(v)
+
+    def _make_advance(self):
+        """:meth:`advance` as a closure over the live arrays (no attribute look-ups)."""
+        task, ctrl, quat = self._task, self._ctrl, self._quat
+        m, d, nstep = self._model_ptr, self._data_ptr, self._nstep
+        hold, hold_seconds = self._hold, self._hold_seconds
+        quat_y, limit, cap = self._quat_y, self._limit, self._step_limit
+        radius, step, asin, tolist = model.WHEEL_RADIUS, _mj_step, math.asin, quat.tolist
+
+        def advance(v: float) -> tuple[float, bool, bool]:
+            # Balance.apply_command, inlined (same arithmetic, same hold bookkeeping).
+            if not hold or not (d.time + 1e-9 < task._next_update):
+                if hold:
+                    task._next_update += hold_seconds
+                v = MAX_COMMAND if v > MAX_COMMAND else (-MAX_COMMAND if v < -MAX_COMMAND else v)
+                ctrl[0] = ctrl[1] = v / radius
+            step(m, d, nstep)
+            it = self._iteration + 1
+            self._iteration = it
+            if quat_y:  # reading(), inlined
+                r = float(quat[2]) * _CODE_SCALE
+            else:  # true_pitch_deg, inlined
+                w, x, y, z = tolist()
+                s = 2.0 * (w * y - z * x)
+                r = asin(1.0 if s > 1.0 else (-1.0 if s < -1.0 else s)) * _RAD2DEG
+            out = not (-limit < r < limit)
+            return r, out, (not out) and it >= cap
+
+        return advance
 
     # --- dm_env ----------------------------------------------------------------------------
     def reset(self) -> dm_env.TimeStep:
@@ -464,7 +479,8 @@ def load(
     """Suite-style loader: the balance task for a scenario, overrides by field name.
 
     Args:
-        scenario: a registered name (``paper``, ``original-code``, ``learnable``) or a
+        scenario: a registered name (``paper``, ``original-code``, ``learnable``,
+            ``upright-com``) or a
             :class:`~replication.scenarios.Scenario`.
         seed: seeds the task's ``random`` (the initial tilt), the only randomness.
         fast: use the fast stepping path (same trajectories, less overhead).
@@ -475,8 +491,11 @@ def load(
             anything is compiled or simulated.
     """
     sc = get(scenario, **overrides)
-    if seed is not None and not isinstance(seed, (int, np.integer, np.random.RandomState)):
-        raise ScenarioError(f"seed must be an int, a RandomState or None, got {seed!r}")
+    is_int = isinstance(seed, (int, np.integer)) and not isinstance(seed, bool)
+    if not (seed is None or isinstance(seed, np.random.RandomState) or (is_int and seed >= 0)):
+        raise ScenarioError(
+            f"field 'seed' is {seed!r}; allowed: an integer >= 0, a RandomState or None"
+        )
     physics = make_physics(sc)
     task = Balance(sc, random=seed)
     return BalanceEnvironment(physics, task, fast=fast)

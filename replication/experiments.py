@@ -119,41 +119,6 @@ def scenario_variants(
     return out
 
 
-def _run(specs: list[RunSpec], **sweep_kwargs) -> pd.DataFrame:
-    return sweep.run_sweep(specs, **sweep_kwargs)
-
-
-def run_qlearning(
-    scenario: str,
-    seeds: Sequence[int],
-    episodes: int,
-    iterations: int | None,
-    alphas: Sequence[float] = QLEARNING_ALPHAS,
-    gamma: float = QLEARNING_GAMMA,
-    **sweep_kwargs,
-) -> pd.DataFrame:
-    """Fig. 4's runs through the cache: the tidy per-episode table."""
-    return _run(
-        qlearning_specs(scenario, seeds, episodes, iterations, alphas, gamma), **sweep_kwargs
-    )
-
-
-def run_dqn(
-    scenario: str,
-    seeds: Sequence[int],
-    episodes: int,
-    iterations: int | None,
-    alphas: Sequence[float],
-    hidden: Sequence[int],
-    gamma: float,
-    **sweep_kwargs,
-) -> pd.DataFrame:
-    """One DQN figure's runs (Fig. 6 or 7) through the cache."""
-    return _run(
-        dqn_specs(scenario, seeds, episodes, iterations, alphas, hidden, gamma), **sweep_kwargs
-    )
-
-
 def scenario_specs(
     names: Sequence[str],
     seeds: Sequence[int],
@@ -199,11 +164,10 @@ def run_scenarios(
     triples = scenario_specs(
         names, seeds, episodes, iterations, with_ablations=with_ablations, base=base
     )
-    done = _run([s for s, _, _ in triples], **sweep_kwargs)
-    root = sweep_kwargs.get("root")
+    done = sweep.run_sweep([s for s, _, _ in triples], **sweep_kwargs)
     frames = []
-    for spec, learner, variant in triples:
-        t = sweep.load_table([spec], root=root)
+    for spec, learner, variant in triples:  # one run may serve two variants: copy its rows
+        t = done[done["key"] == spec.key].reset_index(drop=True)
         t.insert(0, "variant", variant)
         t.insert(0, "learner", learner)
         frames.append(t)

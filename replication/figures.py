@@ -642,21 +642,23 @@ def pitch_response(
     )
     palette = dict(zip(names, sns.color_palette("deep", len(names)), strict=True))
     data = rollouts[["controller", "seed", "time_s", "pitch_true_deg"]]
+    # Iterations held inside the limit per seed, from the whole episode (before cropping).
+    held_by = rollouts.groupby(["controller", "seed"], sort=False)["reward"].sum()
     if max_time is not None:
         data = data[data["time_s"] <= max_time]
     for k, name in enumerate(names):
         ax = axes[k // ncol][k % ncol]
         sub = data[data["controller"] == name]
-        held = []
         for _, s in sub.groupby("seed"):
             ax.plot(s["time_s"], s["pitch_true_deg"], color=palette[name], lw=0.8, alpha=0.6)
-            held.append(len(s))
+        held = held_by.loc[name].to_numpy()
         if limit is not None:
             for sgn in (-1, 1):
                 ax.axhline(sgn * limit, color="0.35", ls="--", lw=0.7)
         ax.axhline(0.0, color="0.6", lw=0.5)
         ax.set_title(
-            f"{name}\n(median {int(np.median(held)) if held else 0} iterations held)", fontsize=8
+            f"{name}\n(median {int(np.median(held)) if len(held) else 0} iterations held)",
+            fontsize=8,
         )
         if k // ncol == nrow - 1:
             ax.set_xlabel("Time (s)")

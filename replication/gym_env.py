@@ -35,12 +35,12 @@ import numpy as np
 from gymnasium import spaces
 
 from replication import env as env_lib
+from replication.agents import PAPER_ACTIONS
+from replication.agents import RAD2DEG as _RAD2DEG
 from replication.scenarios import Scenario
 
 #: The paper's action set: wheel velocities in m/s (Section IV, "10 actions").
-PAPER_ACTIONS = (-200.0, -100.0, -50.0, -25.0, -10.0, 10.0, 25.0, 50.0, 100.0, 200.0)
 ACTION_KINDS = ("discrete", "continuous", "normalized")
-_RAD2DEG = 180.0 / math.pi
 #: Observation bound on the pitch rate, deg/s (random +-200 m/s commands reach ~1100).
 PITCH_RATE_BOUND = 1e5
 
@@ -95,7 +95,7 @@ class BalanceRobotEnv(gymnasium.Env):
             m = env_lib.MAX_COMMAND / self._scale
             self.action_space = spaces.Box(-m, m, shape=(1,), dtype=np.float32)
         # Bounds: the true pitch is an asin in [-90, 90]; quat-y "degrees" are y * 180/3.14.
-        bound = 90.0 if self.scenario.pitch_reading == "true" else 180.0 / 3.14
+        bound = 90.0 if self.scenario.pitch_reading == "true" else env_lib.quat_y_reading(1.0)
         low, high = [-bound], [bound]
         if self._pitch_rate:
             low.append(-PITCH_RATE_BOUND)

@@ -129,14 +129,17 @@ def robot_xml(params: ModelParams = ModelParams()) -> str:
     return f"""<mujoco model="balance_robot">
   <compiler angle="radian" autolimits="true"/>
   <option timestep="{params.physics_dt:.10g}" integrator="{params.integrator}"/>
+  <statistic center="0 0 0.08" extent="0.35"/>
   <visual>
     <global offwidth="640" offheight="480"/>
     <headlight ambient="0.4 0.4 0.4" diffuse="0.6 0.6 0.6"/>
   </visual>
   <asset>
+    <texture name="sky" type="skybox" builtin="gradient" rgb1=".55 .7 .85" rgb2=".15 .2 .3"
+             width="256" height="256"/>
     <texture name="grid" type="2d" builtin="checker" rgb1=".85 .85 .85" rgb2=".7 .7 .7"
-             width="256" height="256" mark="edge" markrgb=".5 .5 .5"/>
-    <material name="grid" texture="grid" texrepeat="20 20" reflectance="0.05"/>
+             width="256" height="256"/>
+    <material name="grid" texture="grid" texrepeat="200 200" reflectance="0"/>
     <material name="chassis" rgba="0.2 0.45 0.8 1"/>
     <material name="wheel" rgba="0.12 0.12 0.12 1"/>
   </asset>
@@ -152,7 +155,7 @@ def robot_xml(params: ModelParams = ModelParams()) -> str:
   <worldbody>
     <light name="sun" pos="0 0 3" dir="0 0 -1" directional="true"/>
     <geom name="floor" type="plane" size="20 20 0.1" material="grid"/>
-    <camera name="side" pos="0 -0.9 0.12" xyaxes="1 0 0 0 0 1"/>
+    <camera name="side" pos="0 -0.75 0.1" xyaxes="1 0 0 0 0 1" fovy="30"/>
     <body name="chassis" pos="0 0 {z0:.10g}">
       <freejoint name="root"/>
       <inertial pos="{params.com_x:.10g} 0 0" mass="{CHASSIS_MASS:.10g}" diaginertia="{_v(CHASSIS_INERTIA)}"/>

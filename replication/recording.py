@@ -301,7 +301,8 @@ class Recording:
         """
         cols = [c for c in group if c in table.columns]
         n = 0
-        for _key, run in table.groupby("key", sort=False):
+        by = ["key", "variant"] if "variant" in table else ["key"]  # one run, two labels
+        for _key, run in table.groupby(by, sort=False):
             first = run.iloc[0]
             parts = []
             for c in cols:

@@ -621,7 +621,8 @@ DISCREPANCIES: tuple[dict[str, str], ...] = (
     {
         "item": "initial state",
         "paper": "reset, wait 1 s",
-        "code": "Gazebo reset (upright)",
+        "code": "Gazebo reset (upright); the 1 s wait is not modelled (with the URDF CoM the "
+        "robot leaves ±5° within 0.12 s, so the authors' wait must have been paused)",
         "field": "scenario.init_tilt",
     },
     {
@@ -862,7 +863,9 @@ def run_summary(training: pd.DataFrame) -> pd.DataFrame:
     if training is None or len(training) == 0:
         return pd.DataFrame()
     per_run = []
-    for _, run in training.groupby("key", sort=False):
+    # One run may appear under two labels (e.g. an ablation that equals a scenario).
+    by = ["key", "variant"] if "variant" in training else ["key"]
+    for _, run in training.groupby(by, sort=False):
         f, _ = first_full_episode(run)
         last = run.sort_values("episode")["return"].tail(100).mean()
         per_run.append(
@@ -879,6 +882,7 @@ def run_summary(training: pd.DataFrame) -> pd.DataFrame:
                         "max_iterations",
                     )
                 },
+                **({"variant": run["variant"].iloc[0]} if "variant" in run else {}),
                 "seed": run["seed"].iloc[0],
                 "first_full": f,
                 "last100": last,
@@ -888,6 +892,7 @@ def run_summary(training: pd.DataFrame) -> pd.DataFrame:
         )
     df = pd.DataFrame(per_run)
     keys = ["kind", "hidden", "gamma", "alpha", "scenario", "overrides", "max_iterations"]
+    keys = (["variant"] if "variant" in df else []) + keys
     out = (
         df.groupby(keys, sort=False, dropna=False)
         .agg(

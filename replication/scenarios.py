@@ -25,6 +25,8 @@ import dataclasses
 import math
 from dataclasses import dataclass, field
 
+import numpy as np
+
 from replication import model
 
 #: Pitch readings: ``true`` is the chassis pitch in degrees (the paper's "pitch angle");
@@ -54,7 +56,7 @@ class Scenario:
     about as long as the random early episodes of the authors' DQN log (28-215), at 10
     steps ten times shorter (:data:`ORIGINAL_CODE_TIMING`), so 1 is the value the
     evidence supports."""
-    command_hold: float = 0.1
+    command_hold: float = 1.0 / model.PLUGIN_UPDATE_RATE
     """Seconds a wheel-speed command is held before the next one is read: the Gazebo
     diff-drive plugin updates its joint targets at ``updateRate`` = 10 Hz, i.e. 0.1 s.
     0 means every iteration's command takes effect at once."""
@@ -118,7 +120,8 @@ class Scenario:
         )
 
     def replace(self, **overrides) -> Scenario:
-        """A copy with fields overridden by name (validated; ``name`` becomes custom)."""
+        """A copy with fields overridden by name (validated; the name records them,
+        e.g. ``paper+control_period=2``)."""
         return with_overrides(self, **overrides)
 
     def to_dict(self) -> dict:
@@ -126,14 +129,14 @@ class Scenario:
         return dataclasses.asdict(self)
 
 
-def _fail_range(obj, name: str, value, allowed: str) -> None:
+def _fail_range(name: str, value, allowed: str) -> None:
     raise ScenarioError(f"Scenario field {name!r} is {value!r}; allowed: {allowed}")
 
 
 def _check_int(obj, name: str, lo: int) -> None:
     value = getattr(obj, name)
-    if isinstance(value, bool) or not isinstance(value, int) or value < lo:
-        _fail_range(obj, name, value, f"an integer >= {lo}")
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < lo:
+        _fail_range(name, value, f"an integer >= {lo}")
 
 
 def _check_float(obj, name: str, lo: float, hi: float, lo_open: bool = True) -> None:
@@ -143,7 +146,7 @@ def _check_float(obj, name: str, lo: float, hi: float, lo_open: bool = True) -> 
         ok = (value > lo if lo_open else value >= lo) and value <= hi
     if not ok:
         bracket = "(" if lo_open else "["
-        _fail_range(obj, name, value, f"a finite number in {bracket}{lo}, {hi}]")
+        _fail_range(name, value, f"a finite number in {bracket}{lo}, {hi}]")
 
 
 FIELDS = tuple(

@@ -56,6 +56,20 @@ from replication.scenarios import ScenarioError
 
 #: Bumped when the meaning of a stored run changes without any config field changing.
 FORMAT_VERSION = 1
+#: The modules whose source decides what a run computes (physics, task, learners, loop).
+_CODE_MODULES = ("model.py", "scenarios.py", "env.py", "agents.py", "train.py")
+
+
+def _code_version() -> str:
+    """SHA-256 (16 hex digits) of the source of :data:`_CODE_MODULES`: any edit to the
+    simulation or the learners changes every key, so no stale run is ever reused."""
+    h = hashlib.sha256()
+    for name in _CODE_MODULES:
+        h.update((Path(__file__).parent / name).read_bytes())
+    return h.hexdigest()[:16]
+
+
+CODE_VERSION = _code_version()
 #: Environment variable naming a Dask scheduler (``tcp://host:port``).
 DASK_ENV = "DASK_SCHEDULER"
 #: Environment variable the pipeline sets to the running notebook's name (progress lines).
@@ -91,7 +105,9 @@ def _jsonable(value: Any) -> Any:
 
 
 def _frozen(value: Any) -> Any:
-    """Lists to tuples, recursively (hashable field values)."""
+    """Lists to tuples, config objects to their fields, recursively (hashable values)."""
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        value = dataclasses.asdict(value)
     if isinstance(value, (list, tuple)):
         return tuple(_frozen(v) for v in value)
     if isinstance(value, Mapping):
@@ -199,6 +215,7 @@ class RunSpec:
         sc.pop("description", None)
         return {
             "format": FORMAT_VERSION,
+            "code": CODE_VERSION,
             "kind": self.kind,
             "agent": _jsonable(dataclasses.asdict(self.agent_config())),
             "scenario": _jsonable(sc),

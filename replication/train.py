@@ -203,7 +203,7 @@ def train(
             diverged_at = ep
             n_done = ep + 1
             break
-        n_full += length >= sc.max_iterations
+        n_full += truncated
         if stop_after_full is not None and n_full >= stop_after_full:
             n_done = ep + 1
             break
@@ -225,10 +225,11 @@ def train(
     return TrainResult(table, ag.state_dict(), cfg, sc, int(seed), diverged_at, ag)
 
 
-def summary(table: pd.DataFrame, cap: int) -> dict:
-    """Episodes to the first full-length episode and the mean return of the last 100."""
-    full = np.flatnonzero(table["length"].to_numpy() >= cap)
-    first = int(full[0]) if len(full) else None
+def summary(table: pd.DataFrame) -> dict:
+    """The first full-length episode (numbered from 1, None if none) and the mean return of
+    the last 100 episodes. Full-length = truncated at the cap, as in the report."""
+    full = np.flatnonzero(table["truncated"].to_numpy())
+    first = int(full[0]) + 1 if len(full) else None
     last = table["return"].tail(100)
     return {
         "first_full_episode": first,

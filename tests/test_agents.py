@@ -124,6 +124,36 @@ def test_episode_loop_equals_step_by_step_updates():
     assert e.commands == [agents.PAPER_ACTIONS[i] for i in a]
 
 
+@pytest.mark.parametrize("rate_edges", [(), (-10.0, 0.0, 10.0)])
+def test_long_episode_with_revisits_and_truncation_equals_step_by_step(rate_edges):
+    # states revisit (bins 10, 11, 10, 9, 10, ...) and the cap (8) truncates the episode
+    readings = [0.5, 1.2, 0.7, -0.3, 0.2, 1.9, 0.4, -0.8, 0.1, 0.9]
+    cfg = dict(alpha=0.65, rate_edges=rate_edges, exploration=Exploration(start=0.0))
+    fast, slow = qagent(**cfg), qagent(**cfg)
+    e = ScriptedEnv(readings, cap=8)
+    assert fast.run_episode(e, 0, 1) == (8, False, True)
+    d = slow.disc
+    s = d(readings[0])
+    for x in readings[1:9]:
+        a = slow.pi[s]
+        slow.update(s, a, 1.0, d(x))  # truncation bootstraps: it is not a terminal state
+        s = d(x)
+    assert fast.q == slow.q and fast.pi == slow.pi
+
+
+def test_dqn_stores_algorithm_2s_transitions():
+    cfg = DQNConfig(prefill=0, updates_per_episode=0, exploration=Exploration(start=1.0))
+    ag = DQNAgent(cfg, np.random.default_rng(0), 2000, limit=5.0)
+    e = ScriptedEnv([0.5, 1.5, -2.5, 6.0])
+    assert ag.run_episode(e, 0, 1) == (3, True, False)
+    acts = [agents.PAPER_ACTIONS.index(v) for v in e.commands]
+    m = ag.memory
+    assert m.size == 3
+    assert m.s[:3].tolist() == [0.5, 1.5, -2.5] and m.s2[:3].tolist() == [1.5, -2.5, 6.0]
+    assert m.r[:3].tolist() == [1.0, 1.0, -100.0] and m.done[:3].tolist() == [False, False, True]
+    assert m.a[:3].tolist() == acts
+
+
 def test_target_met_means_no_penalty():
     # Algorithm 1: leaving the limit after the total reward exceeded Target: no update.
     ag = qagent(target=1.0, exploration=Exploration(start=0.0))
@@ -193,13 +223,11 @@ def test_replay_is_a_ring_and_samples_distinct_stored_items():
     assert sorted(m.s.tolist()) == [2.0, 3.0, 4.0]
     idx = m.sample(np.random.default_rng(1), 3)
     assert sorted(idx.tolist()) == [0, 1, 2]
-    # same generator state -> same batch; a hand-checked draw of numpy's choice
+    # the seeded draw, pinned: a change of sampler changes results and must show here
     a = agents.Replay(10)
     for i in range(10):
         a.add(float(i), 0, 1.0, 0.0, False)
-    b1 = a.sample(np.random.default_rng(7), 4)
-    b2 = np.random.default_rng(7).choice(10, size=4, replace=False)
-    assert b1.tolist() == b2.tolist() and len(set(b1.tolist())) == 4
+    assert a.sample(np.random.default_rng(7), 4).tolist() == [6, 5, 9, 8]
 
 
 def test_greedy_segments_equal_the_numpy_forward():

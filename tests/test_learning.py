@@ -3,26 +3,23 @@
 In ``learnable``, within the paper's 1500 episodes, for a majority of 5 seeds:
 tabular Q-learning at each of the paper's alphas (Watkins' rule, the authors' epsilon
 schedule), and DQN at the paper's widths. The DQN check uses the standard options
-(target network, Huber loss, 20 updates per episode): the authors' recipe does not
-learn here (a finding the report states and ``test_authors_dqn_recipe_does_not_learn``
-pins down). Runs stop at their first full episode to keep the suite short; whole runs are
+(``agents.STANDARD_DQN``: target network, Huber loss, 20 updates per episode): the
+authors' recipe reaches full episodes for a minority of seeds only (the report gives the
+count; ``test_authors_dqn_recipe_does_not_learn`` pins one failing seed). Runs stop at their first full episode to keep the suite short; whole runs are
 behind the ``slow`` marker (``make test-slow``).
 """
 
 import pytest
 
 from replication import train
-
-STANDARD_DQN = dict(
-    target_rule="standard", loss="huber", target_update=5, updates_per_episode=20, fit_batch=100
-)
+from replication.agents import STANDARD_DQN
 
 
 def full_episode_reached(kind: str, seed: int, **fields) -> bool:
     r = train.train(
         kind, scenario="learnable", episodes=1500, seed=seed, stop_after_full=1, **fields
     )
-    return bool((r.table["length"] >= 2000).any())
+    return bool(r.table["truncated"].any())
 
 
 @pytest.mark.parametrize("alpha", [0.8, 0.7])
@@ -41,6 +38,7 @@ def test_dqn_reaches_full_episodes_for_most_seeds(hidden, gamma):
 
 
 def test_authors_dqn_recipe_does_not_learn():
+    """Seed 0: the greedy policy collapses to one action and episodes stay ~10 long."""
     r = train.train(
         "dqn", scenario="learnable", episodes=1500, seed=0, hidden=(40, 40), gamma=0.9, alpha=0.7
     )
@@ -53,7 +51,7 @@ def test_authors_dqn_recipe_does_not_learn():
 def test_qlearning_full_runs_keep_balancing(alpha):
     """Whole 1500-episode runs: the last 100 episodes average over half the cap."""
     means = [
-        train.summary(train.train("qlearning", "learnable", 1500, seed=s, alpha=alpha).table, 2000)[
+        train.summary(train.train("qlearning", "learnable", 1500, seed=s, alpha=alpha).table)[
             "last100_mean_return"
         ]
         for s in range(5)

@@ -1,7 +1,8 @@
 """Every notebook executes under papermill with tiny parameters and writes its figures and data.
 
 The notebooks run in order in one temporary results tree (``REPLICATION_RESULTS``), so later
-notebooks find earlier runs in the cache, as in ``make replicate``. Runs train in-process
+notebooks find earlier runs in the cache, as in ``make replicate``; under pytest-xdist they
+stay together on one worker (``xdist_group``, run with ``--dist loadgroup``). Runs train in-process
 (``REPLICATION_WORKERS=1``): for runs this small, worker start-up would dominate.
 """
 
@@ -16,6 +17,8 @@ import pandas as pd
 import pytest
 
 from replication import experiments, paths, pipeline, scenarios
+
+pytestmark = pytest.mark.xdist_group("notebooks")
 
 TINY = {"scenario": "learnable", "seeds": [0], "episodes": 3, "iterations": 100}
 REQUIRED = ("scenario", "seeds", "episodes", "iterations")
@@ -52,6 +55,7 @@ OUTPUTS = {
     ],
     "04_controllers": [
         *_fig("fig8_controllers", seeds=True),
+        *_fig("fig8_controllers_upright-com", seeds=True),
         "data/04_controllers_rollouts.parquet",
         "data/04_controllers_summary.csv",
         "recordings/04_controllers.rrd",

@@ -270,8 +270,6 @@ def test_report_markdown(training, rollouts, tmp_path):
     path = report.write(text, tmp_path / "REPORT.md")
     body = path.read_text()
     assert body.startswith("# Replication report")
-    counts = {v: sum(x == v for x in EXPECTED.values()) for v in report.VERDICTS}
-    assert counts == {"reproduced": 12, "not reproduced": 2, "inconclusive": 1}
     assert "**Verdicts:** 12 reproduced, 2 not reproduced, 1 inconclusive, of 15 claims." in body
     for cid in EXPECTED:
         assert re.search(rf"^\| {cid} \|", body, re.M), cid

@@ -8,8 +8,8 @@ from replication import env, scenarios
 from replication.scenarios import ScenarioError
 
 
-def test_registry_has_the_three_scenarios():
-    assert set(scenarios.names()) >= {"paper", "original-code", "learnable"}
+def test_registry_has_the_scenarios():
+    assert set(scenarios.names()) == {"paper", "original-code", "learnable", "upright-com"}
 
 
 def test_paper_defaults_are_the_papers():

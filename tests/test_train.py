@@ -8,7 +8,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from replication import env, train
+from replication import env, scenarios, train
 from replication.agents import ConfigError
 
 SMALL = dict(scenario="learnable", episodes=30)
@@ -46,10 +46,13 @@ def test_same_seed_identical_in_a_fresh_process():
 
 
 def test_returns_are_balanced_iterations():
-    t = train.train("qlearning", seed=0, **SMALL).table
-    ended = t[t.terminated]
+    sc = scenarios.get("learnable", max_iterations=40)
+    t = train.train("qlearning", scenario=sc, episodes=60, seed=0).table
+    ended, full = t[t.terminated], t[t.truncated]
+    assert len(ended) and len(full)  # both kinds of episode end occur
     assert (ended["return"] == ended["length"] - 1).all()
-    assert (t[t.truncated]["return"] == 2000).all()
+    assert (full["return"] == 40).all() and (full["length"] == 40).all()
+    assert (t.terminated ^ t.truncated).all()
     assert (t["epsilon"].diff().dropna() <= 0).all()  # the authors' schedule only shrinks
 
 
