@@ -19,6 +19,7 @@ import pandas as pd
 
 from replication import controllers, scenarios, sweep
 from replication import env as env_mod
+from replication.agents import STANDARD_DQN
 from replication.rollout import rollout
 from replication.sweep import RunSpec
 
@@ -34,10 +35,14 @@ DQN_RUN2 = {"hidden": (40, 40), "gamma": 0.9, "alphas": (0.7, 0.8)}
 #: The trained policy shown beside the controllers in Fig. 8: DQN run 2 at alpha 0.7,
 #: the configuration of the authors' notebook log.
 FIG8_DQN = {"hidden": (40, 40), "gamma": 0.9, "alpha": 0.7}
-#: The learners compared across scenarios (notebook 05): the best of each family.
+#: The learners compared across scenarios (notebook 05): the best of each family at the
+#: paper's settings, and the DQN again with the standard options.
 SCENARIO_LEARNERS: dict[str, tuple[str, dict[str, Any]]] = {
     "Q-learning (alpha 0.8, gamma 0.999)": ("qlearning", {"alpha": 0.8, "gamma": 0.999}),
     "DQN 40x40 (alpha 0.7, gamma 0.9)": ("dqn", dict(FIG8_DQN)),
+    # Beyond the paper: the same network with the standard DQN options, to show what the
+    # authors' recipe (alpha-blended target, L1 loss, no target network) costs.
+    "DQN 40x40, standard options": ("dqn", {**FIG8_DQN, **STANDARD_DQN}),
 }
 PAPER_EPISODES = 1500
 PAPER_ITERATIONS = 2000

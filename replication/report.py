@@ -882,7 +882,7 @@ def run_summary(training: pd.DataFrame) -> pd.DataFrame:
                         "max_iterations",
                     )
                 },
-                **({"variant": run["variant"].iloc[0]} if "variant" in run else {}),
+                **{c: run[c].iloc[0] for c in ("variant", "learner") if c in run},
                 "seed": run["seed"].iloc[0],
                 "first_full": f,
                 "last100": last,
@@ -892,7 +892,7 @@ def run_summary(training: pd.DataFrame) -> pd.DataFrame:
         )
     df = pd.DataFrame(per_run)
     keys = ["kind", "hidden", "gamma", "alpha", "scenario", "overrides", "max_iterations"]
-    keys = (["variant"] if "variant" in df else []) + keys
+    keys = [c for c in ("variant", "learner") if c in df] + keys
     out = (
         df.groupby(keys, sort=False, dropna=False)
         .agg(

@@ -54,6 +54,19 @@ from replication import paths, scenarios
 from replication.agents import AGENTS, ConfigError, make_config
 from replication.scenarios import ScenarioError
 
+#: The per-episode columns of a run's table (``train.COLUMNS``); config columns that would
+#: collide with them are prefixed ``agent_``.
+EPISODE_COLUMNS = (
+    "episode",
+    "return",
+    "length",
+    "terminated",
+    "truncated",
+    "epsilon",
+    "loss",
+    "diverged",
+    "wall_time_s",
+)
 #: Bumped when the meaning of a stored run changes without any config field changing.
 FORMAT_VERSION = 1
 #: The modules whose source decides what a run computes (physics, task, learners, loop).
@@ -276,8 +289,11 @@ class RunSpec:
             "gamma": float(cfg.gamma),
             "hidden": "x".join(map(str, cfg.hidden)) if self.kind == "dqn" else "",
             "update_rule": getattr(cfg, "update_rule", ""),
+            "target_rule": getattr(cfg, "target_rule", ""),
         }
         for k, v in self.agent:
+            if k in EPISODE_COLUMNS:  # e.g. the DQN's ``loss`` field vs the episode's loss
+                k = f"agent_{k}"
             if k not in cols:
                 cols[k] = (
                     v if isinstance(v, (int, float, str, bool)) or v is None else canonical_json(v)

@@ -294,3 +294,13 @@ def test_executor_choice_follows_dask_scheduler(monkeypatch):
     assert sweep._resolve_executor("local", None, None) == "local"
     with pytest.raises(SweepError, match="'executor'"):
         sweep._resolve_executor("slurm", None, None)
+
+
+def test_episode_columns_match_the_training_table():
+    """Config columns that share a name with an episode column are prefixed ``agent_``."""
+    from replication import sweep, train
+
+    assert tuple(sweep.EPISODE_COLUMNS) == tuple(train.COLUMNS)
+    spec = sweep.RunSpec.make("dqn", "learnable", 2, 0, loss="huber")
+    cols = spec.columns()
+    assert cols["agent_loss"] == "huber" and "loss" not in cols
