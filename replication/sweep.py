@@ -53,20 +53,11 @@ import pandas as pd
 from replication import paths, scenarios
 from replication.agents import AGENTS, ConfigError, make_config
 from replication.scenarios import ScenarioError
+from replication.train import COLUMNS
 
-#: The per-episode columns of a run's table (``train.COLUMNS``); config columns that would
-#: collide with them are prefixed ``agent_``.
-EPISODE_COLUMNS = (
-    "episode",
-    "return",
-    "length",
-    "terminated",
-    "truncated",
-    "epsilon",
-    "loss",
-    "diverged",
-    "wall_time_s",
-)
+#: The per-episode columns of a run's table (defined by the training loop); config
+#: columns that would collide with them are prefixed ``agent_``.
+EPISODE_COLUMNS = COLUMNS
 #: Bumped when the meaning of a stored run changes without any config field changing.
 FORMAT_VERSION = 1
 #: The modules whose source decides what a run computes (physics, task, learners, loop).
