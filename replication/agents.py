@@ -25,45 +25,90 @@ from __future__ import annotations
 import bisect
 import math
 from dataclasses import dataclass, field
+from typing import ClassVar
 
 import numpy as np
 import torch
 from torch import nn
 
-#: The paper's 10 wheel velocities (written m/s in the paper; the command of the drive).
-PAPER_ACTIONS: tuple[float, ...] = (
-    -200.0,
-    -100.0,
-    -50.0,
-    -25.0,
-    -10.0,
-    10.0,
-    25.0,
-    50.0,
-    100.0,
-    200.0,
+from replication.env import PAPER_ACTIONS
+from replication.validation import (
+    ALPHA,
+    GAMMA,
+    POSITIVE,
+    Bound,
+    Choice,
+    ConfigError,
+    Integer,
+    ListOf,
+    Number,
+    OrNone,
+    check_fields,
+    check_names,
+    fail,
 )
 
 UPDATE_RULES = ("watkins", "paper")
 #: Random numbers are drawn this many at a time during an episode (both learners).
 RANDOM_CHUNK = 64
-RAD2DEG = 180.0 / math.pi
 EPSILON_SCHEDULES = ("authors", "episode", "linear")
 DQN_TARGETS = ("authors", "standard")
 DQN_LOSSES = ("l1", "huber", "mse")
+_FRACTION = Number(0.0, 1.0)
 
 
-class ConfigError(ValueError):
-    """An agent hyperparameter outside its allowed values."""
+class RandomActions:
+    """The random side of epsilon-greedy exploration for one episode, shared by both
+    learners' loops.
+
+    Each iteration consumes one uniform and one random action index, drawn from the
+    agent's generator :data:`RANDOM_CHUNK` of each at a time (uniforms first) as the
+    episode needs them, so short episodes draw little. :meth:`pick` returns the random
+    action when the uniform is at most epsilon (epsilon then shrinks by ``shrink``), and
+    -1 otherwise: act greedily.
+    """
+
+    __slots__ = ("rng", "n_actions", "epsilon", "shrink", "_u", "_a", "_k")
+
+    def __init__(self, rng: np.random.Generator, n_actions: int, epsilon: float, shrink: float):
+        """Starts with no numbers drawn; ``epsilon`` is the episode's starting value."""
+        self.rng, self.n_actions = rng, n_actions
+        self.epsilon, self.shrink = epsilon, shrink
+        self._u: list[float] = []
+        self._a: list[int] = []
+        self._k = RANDOM_CHUNK
+
+    @classmethod
+    def for_episode(
+        cls,
+        cfg: LearnerConfig,
+        rng: np.random.Generator,
+        epsilon: float,
+        episode: int,
+        episodes: int,
+    ) -> RandomActions:
+        """The draws of ``episode`` (0-based) of ``episodes``, epsilon per the schedule."""
+        ex = cfg.exploration
+        start = ex.episode_start(episode, episodes, epsilon)
+        return cls(rng, len(cfg.actions), start, ex.per_random_action)
+
+    def pick(self) -> int:
+        """This iteration's random action index, or -1 (greedy)."""
+        k = self._k
+        if k == RANDOM_CHUNK:
+            self._u = self.rng.random(RANDOM_CHUNK).tolist()
+            self._a = self.rng.integers(0, self.n_actions, RANDOM_CHUNK).tolist()
+            k = 0
+        self._k = k + 1
+        if self._u[k] <= self.epsilon:
+            self.epsilon *= self.shrink
+            return self._a[k]
+        return -1
 
 
-def _require(ok: bool, name: str, value, allowed: str) -> None:
-    if not ok:
-        raise ConfigError(f"agent field {name!r} is {value!r}; allowed: {allowed}")
-
-
-def _finite(x) -> bool:
-    return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
+def hidden_label(hidden: tuple[int, ...]) -> str:
+    """A network's hidden widths as the tables write them: ``(20, 20)`` -> ``20x20``."""
+    return "x".join(map(str, hidden))
 
 
 @dataclass(frozen=True)
@@ -90,16 +135,17 @@ class Exploration:
     linear_fraction: float = 0.5
     """Fraction of the episodes over which ``linear`` anneals."""
 
+    BOUNDS: ClassVar[dict[str, Bound]] = {
+        "schedule": Choice(EPSILON_SCHEDULES),
+        "start": _FRACTION,
+        "decay": _FRACTION,
+        "episode_decay": _FRACTION,
+        "minimum": _FRACTION,
+        "linear_fraction": _FRACTION,
+    }
+
     def __post_init__(self) -> None:
-        _require(
-            self.schedule in EPSILON_SCHEDULES,
-            "exploration.schedule",
-            self.schedule,
-            ", ".join(EPSILON_SCHEDULES),
-        )
-        for name in ("start", "decay", "episode_decay", "minimum", "linear_fraction"):
-            v = getattr(self, name)
-            _require(_finite(v) and 0.0 <= v <= 1.0, f"exploration.{name}", v, "a number in [0, 1]")
+        check_fields(self, self.BOUNDS, ConfigError, prefix="exploration.")
 
     def episode_start(self, episode: int, episodes: int, current: float) -> float:
         """Epsilon at the start of ``episode`` (0-based) of ``episodes``."""
@@ -117,20 +163,40 @@ class Exploration:
         return self.decay if self.schedule == "authors" else 1.0
 
 
-def _check_common(alpha, gamma, penalty, actions) -> None:
-    _require(_finite(alpha) and 0.0 < alpha <= 1.0, "alpha", alpha, "a number in (0, 1]")
-    _require(_finite(gamma) and 0.0 <= gamma <= 1.0, "gamma", gamma, "a number in [0, 1]")
-    _require(_finite(penalty), "penalty", penalty, "a finite number")
-    _require(
-        len(actions) >= 2 and all(_finite(a) for a in actions),
-        "actions",
-        actions,
-        "two or more finite velocities",
-    )
+@dataclass(frozen=True)
+class LearnerConfig:
+    """The fields both learners share (Algorithms 1 and 2), and their checks.
+
+    Each subclass adds its own fields and a ``BOUNDS`` table (name -> bound); every
+    field of both tables is checked on construction (:mod:`replication.validation`).
+    """
+
+    penalty: float = -100.0
+    """Reward on leaving the limit (paper: -100)."""
+    target: float | None = None
+    """The algorithms' ``Target``: no penalty once the episode's total reward exceeds it.
+    Not stated in the paper; ``None`` means the iteration cap (the penalty always applies)."""
+    actions: tuple[float, ...] = PAPER_ACTIONS
+    """Wheel velocities, m/s (paper's 10)."""
+    exploration: Exploration = field(default_factory=Exploration)
+    """epsilon-greedy schedule (the authors' notebook's by default)."""
+
+    kind: ClassVar[str] = ""
+    COMMON: ClassVar[dict[str, Bound]] = {
+        "alpha": ALPHA,
+        "gamma": GAMMA,
+        "penalty": Number(),
+        "target": OrNone(Number()),
+        "actions": ListOf(Number(), min_len=2),
+    }
+    BOUNDS: ClassVar[dict[str, Bound]] = {}
+
+    def __post_init__(self) -> None:
+        check_fields(self, {**self.COMMON, **self.BOUNDS}, ConfigError)
 
 
 @dataclass(frozen=True)
-class QLearningConfig:
+class QLearningConfig(LearnerConfig):
     """Tabular Q-learning, Algorithm 1. Defaults: the paper's (Section IV-A)."""
 
     alpha: float = 0.8
@@ -141,11 +207,6 @@ class QLearningConfig:
     """``watkins`` or ``paper`` (Eq. 1 as printed, no -Q term). The paper's Eq. (1) has
     no fixed point and diverges in every run measured (see the report); Watkins' rule,
     which the paper cites, is the working default."""
-    penalty: float = -100.0
-    """Reward on leaving the limit (paper: -100)."""
-    target: float | None = None
-    """Algorithm 1's ``Target``: no penalty once the episode's total reward exceeds it.
-    Not stated in the paper; ``None`` means the iteration cap (the penalty always applies)."""
     pitch_bins: int = 20
     """Number of pitch bins (paper: 20)."""
     pitch_range: float = 10.0
@@ -154,43 +215,14 @@ class QLearningConfig:
     rate_edges: tuple[float, ...] = ()
     """Optional pitch-rate bin edges in deg/s (off by default, the paper's state is
     pitch only); e.g. ``(-100, -30, -10, 0, 10, 30, 100)`` gives 8 rate bins."""
-    actions: tuple[float, ...] = PAPER_ACTIONS
-    """Wheel velocities, m/s (paper's 10)."""
-    exploration: Exploration = field(default_factory=Exploration)
-    """epsilon-greedy schedule (the authors' by default)."""
 
-    kind = "qlearning"
-
-    def __post_init__(self) -> None:
-        _check_common(self.alpha, self.gamma, self.penalty, self.actions)
-        _require(
-            self.update_rule in UPDATE_RULES,
-            "update_rule",
-            self.update_rule,
-            ", ".join(UPDATE_RULES),
-        )
-        _require(
-            isinstance(self.pitch_bins, int) and self.pitch_bins >= 2,
-            "pitch_bins",
-            self.pitch_bins,
-            "an integer >= 2",
-        )
-        _require(
-            _finite(self.pitch_range) and self.pitch_range > 0,
-            "pitch_range",
-            self.pitch_range,
-            "a positive number",
-        )
-        edges = list(self.rate_edges)
-        _require(
-            all(_finite(e) for e in edges) and edges == sorted(set(edges)),
-            "rate_edges",
-            self.rate_edges,
-            "strictly increasing finite numbers",
-        )
-        _require(
-            self.target is None or _finite(self.target), "target", self.target, "None or a number"
-        )
+    kind: ClassVar[str] = "qlearning"
+    BOUNDS: ClassVar[dict[str, Bound]] = {
+        "update_rule": Choice(UPDATE_RULES),
+        "pitch_bins": Integer(lo=2),
+        "pitch_range": Number(0.0, lo_open=True),
+        "rate_edges": ListOf(Number(), min_len=0, increasing=True),
+    }
 
     @property
     def n_states(self) -> int:
@@ -268,56 +300,40 @@ class QLearningAgent:
     def run_episode(self, e, episode: int, episodes: int) -> tuple[int, bool, bool]:
         """One training episode on environment ``e``; returns (length, terminated, truncated).
 
-        The loop is written for speed (local bindings, random numbers drawn in chunks,
-        the policy table instead of an arg-max per step) and is equivalent to calling
-        :meth:`update` step by step (``tests/test_agents.py`` checks it).
+        The loop is written for speed (local bindings, random numbers drawn in chunks by
+        :class:`RandomActions`, the policy table instead of an arg-max per step, the pitch
+        bin inlined) and is equivalent to calling :meth:`update` step by step
+        (``tests/test_agents.py`` checks it).
         """
         cfg = self.cfg
-        self.epsilon = cfg.exploration.episode_start(episode, episodes, self.epsilon)
         n = e.scenario.max_iterations
-        rng, n_a = self.rng, len(cfg.actions)
-        eps, shrink = self.epsilon, cfg.exploration.per_random_action
+        explore = RandomActions.for_episode(cfg, self.rng, self.epsilon, episode, episodes)
+        pick = explore.pick
         q, pi, V = self.q, self.pi, cfg.actions
         alpha, gamma, pen, target = cfg.alpha, cfg.gamma, cfg.penalty, self.target
         watkins = cfg.update_rule == "watkins"
         disc = self.disc
         use_rate = disc.n_rate > 1
         lo, inv_w, top = disc.lo, disc.inv_width, disc.n_pitch - 1
-        advance = e.advance
-        qvel = e.physics.data.qvel
+        advance, rate = e.advance, e.pitch_rate
         x = e.reset_reading()
-        s = disc(x, qvel[4] * RAD2DEG) if use_rate else disc.pitch_bin(x)
-        total = 0.0
-        length = 0
+        s = disc(x, rate()) if use_rate else disc.pitch_bin(x)
         terminated = truncated = False
-        # Random numbers are drawn in chunks as the episode needs them (one uniform and
-        # one action per iteration, in order), so short episodes draw little.
-        drawn = 0
-        for i in range(n):
-            if i == drawn:
-                u = rng.random(RANDOM_CHUNK).tolist()
-                ra = rng.integers(0, n_a, RANDOM_CHUNK).tolist()
-                drawn += RANDOM_CHUNK
-                k = 0
-            if u[k] <= eps:
-                a = ra[k]
-                eps *= shrink
-            else:
+        for length in range(1, n + 1):
+            a = pick()
+            if a < 0:
                 a = pi[s]
-            k += 1
             x, out, truncated = advance(V[a])
-            length += 1
             row = q[s]
             old = row[a]
             if out:
                 terminated = True
-                if total <= target:
+                if length - 1 <= target:  # the total reward so far: 1 per iteration inside
                     row[a] = old + alpha * (pen - old) if watkins else old + alpha * pen
                     self._repair_policy(s, a, old)
                 break
-            total += 1.0
             if use_rate:
-                s2 = disc(x, qvel[4] * RAD2DEG)
+                s2 = disc(x, rate())
             else:  # Discretiser.pitch_bin, inlined
                 s2 = int((x - lo) * inv_w // 1.0)
                 s2 = 0 if s2 < 0 else (top if s2 > top else s2)
@@ -332,7 +348,7 @@ class QLearningAgent:
             s = s2
             if truncated:
                 break
-        self.epsilon = eps
+        self.epsilon = explore.epsilon
         return length, terminated, truncated
 
     def is_finite(self) -> bool:
@@ -390,7 +406,7 @@ class GreedyQTable:
 
 
 @dataclass(frozen=True)
-class DQNConfig:
+class DQNConfig(LearnerConfig):
     """DQN as the authors' notebook ran it (``SelfBalanceDeepRLQ.ipynb``), with the
     standard options beside it. Defaults: paper / notebook values."""
 
@@ -424,40 +440,31 @@ class DQNConfig:
     4 Adam steps (32, 32, 32, 4). Set to ``batch`` for one step per minibatch."""
     updates_per_step: int = 0
     """Extra optimiser steps after every iteration (standard DQN: 1; notebook: 0)."""
-    penalty: float = -100.0
-    """Reward on leaving the limit (paper: -100)."""
-    target: float | None = None
-    """Algorithm 2's ``Target`` (see :class:`QLearningConfig`)."""
-    actions: tuple[float, ...] = PAPER_ACTIONS
-    """Wheel velocities, m/s (paper's 10)."""
-    exploration: Exploration = field(default_factory=Exploration)
-    """epsilon-greedy schedule (the notebook's by default)."""
 
-    kind = "dqn"
+    kind: ClassVar[str] = "dqn"
+    BOUNDS: ClassVar[dict[str, Bound]] = {
+        "hidden": ListOf(POSITIVE),
+        "lr": Number(0.0, lo_open=True),
+        "loss": Choice(DQN_LOSSES),
+        "target_rule": Choice(DQN_TARGETS),
+        "memory": POSITIVE,
+        "batch": POSITIVE,
+        "fit_batch": POSITIVE,
+        "prefill": Integer(lo=0),
+        "target_update": Integer(lo=0),
+        "updates_per_episode": Integer(lo=0),
+        "updates_per_step": Integer(lo=0),
+    }
 
     def __post_init__(self) -> None:
-        _check_common(self.alpha, self.gamma, self.penalty, self.actions)
-        _require(
-            len(self.hidden) >= 1 and all(isinstance(h, int) and h >= 1 for h in self.hidden),
-            "hidden",
-            self.hidden,
-            "one or more positive integer widths",
-        )
-        _require(_finite(self.lr) and self.lr > 0, "lr", self.lr, "a positive number")
-        _require(self.loss in DQN_LOSSES, "loss", self.loss, ", ".join(DQN_LOSSES))
-        _require(
-            self.target_rule in DQN_TARGETS, "target_rule", self.target_rule, ", ".join(DQN_TARGETS)
-        )
-        for name in ("memory", "batch", "fit_batch"):
-            v = getattr(self, name)
-            _require(isinstance(v, int) and v >= 1, name, v, "a positive integer")
-        for name in ("prefill", "target_update", "updates_per_episode", "updates_per_step"):
-            v = getattr(self, name)
-            _require(isinstance(v, int) and v >= 0, name, v, "an integer >= 0")
-        _require(self.batch <= self.memory, "batch", self.batch, f"at most memory ({self.memory})")
-        _require(
-            self.target is None or _finite(self.target), "target", self.target, "None or a number"
-        )
+        super().__post_init__()
+        if self.batch > self.memory:
+            fail(ConfigError, "batch", self.batch, f"at most memory ({self.memory})")
+
+    @property
+    def hidden_label(self) -> str:
+        """The hidden widths as the tables write them (``20x20``)."""
+        return hidden_label(self.hidden)
 
 
 class QNetwork(nn.Module):
@@ -628,39 +635,25 @@ class DQNAgent:
         cfg = self.cfg
         if episode == 0 and cfg.prefill:
             self.prefill(e)
-        self.epsilon = cfg.exploration.episode_start(episode, episodes, self.epsilon)
         n = e.scenario.max_iterations
-        rng, n_a = self.rng, len(cfg.actions)
-        eps, shrink = self.epsilon, cfg.exploration.per_random_action
+        explore = RandomActions.for_episode(cfg, self.rng, self.epsilon, episode, episodes)
+        pick = explore.pick
         V, cuts, acts, pen, target = cfg.actions, self.cuts, self.acts, cfg.penalty, self.target
         bis = bisect.bisect_right
         add, advance = self.memory.add, e.advance
         per_step = cfg.updates_per_step
         x = e.reset_reading()
-        total = 0.0
-        length = 0
         terminated = truncated = False
-        drawn = 0
-        for i in range(n):
-            if i == drawn:  # random numbers in chunks, as in QLearningAgent.run_episode
-                u = rng.random(RANDOM_CHUNK).tolist()
-                ra = rng.integers(0, n_a, RANDOM_CHUNK).tolist()
-                drawn += RANDOM_CHUNK
-                k = 0
-            if u[k] <= eps:
-                a = ra[k]
-                eps *= shrink
-            else:
+        for length in range(1, n + 1):
+            a = pick()
+            if a < 0:
                 a = acts[bis(cuts, x)]
-            k += 1
             x2, out, truncated = advance(V[a])
-            length += 1
             if out:
                 terminated = True
-                if total <= target:
+                if length - 1 <= target:  # the total reward so far, as in Q-learning
                     add(x, a, pen, x2, True)
                 break
-            total += 1.0
             add(x, a, 1.0, x2, False)
             x = x2
             if per_step:
@@ -668,7 +661,7 @@ class DQNAgent:
                 cuts, acts = self.cuts, self.acts
             if truncated:
                 break
-        self.epsilon = eps
+        self.epsilon = explore.epsilon
         self.update(cfg.updates_per_episode)
         if self.target_net is not None and (episode + 1) % cfg.target_update == 0:
             self.target_net.load_state_dict(self.net.state_dict())
@@ -744,7 +737,7 @@ class GreedyDQN:
         net = QNetwork(cfg.hidden, len(cfg.actions)).double()
         net.load_state_dict(state_dict)
         self.weights = numpy_weights(net)
-        self.name = f"DQN {'x'.join(map(str, cfg.hidden))} (alpha {cfg.alpha}, gamma {cfg.gamma})"
+        self.name = f"DQN {cfg.hidden_label} (alpha {cfg.alpha}, gamma {cfg.gamma})"
 
     def reset(self) -> None:
         """Stateless."""
@@ -774,15 +767,9 @@ AGENTS = {"qlearning": QLearningConfig, "dqn": DQNConfig}
 
 def make_config(kind: str, **fields) -> QLearningConfig | DQNConfig:
     """An agent config by kind name (``qlearning`` or ``dqn``) and field names."""
-    if kind not in AGENTS:
-        raise ConfigError(f"unknown agent {kind!r}; allowed: {', '.join(AGENTS)}")
+    Choice(tuple(AGENTS)).check("kind", kind, ConfigError)
     cls = AGENTS[kind]
-    allowed = set(cls.__dataclass_fields__)
-    unknown = sorted(set(fields) - allowed)
-    if unknown:
-        raise ConfigError(
-            f"unknown {kind} field(s) {unknown}; allowed: {', '.join(sorted(allowed))}"
-        )
+    check_names(fields, sorted(cls.__dataclass_fields__), ConfigError, f"{kind} field(s)")
     if isinstance(fields.get("exploration"), dict):
         fields["exploration"] = Exploration(**fields["exploration"])
     for name in ("actions", "hidden", "rate_edges"):

@@ -38,6 +38,8 @@ from typing import TYPE_CHECKING
 import mujoco
 import numpy as np
 import scipy.linalg
+import skfuzzy as fuzz
+from skfuzzy import control as ctrl
 
 from replication import model
 
@@ -180,9 +182,6 @@ def fuzzy_simulation(config: FuzzyConfig = FuzzyConfig()):
     Inputs outside the universe are clipped to it (scikit-fuzzy's default
     ``clip_to_bounds=True``, which the authors' code relied on).
     """
-    import skfuzzy as fuzz
-    from skfuzzy import control as ctrl
-
     yaw = ctrl.Antecedent(np.arange(*config.input_universe), "yaw")
     velocity = ctrl.Consequent(
         np.arange(*config.output_universe), "velocity", defuzzify_method=config.defuzzify_method

@@ -38,12 +38,26 @@ from dm_control.suite import base
 from dm_env import specs
 
 from replication import model
-from replication.scenarios import Scenario, ScenarioError, get
+from replication.scenarios import QUAT_Y_SCALE, Scenario, ScenarioError, get
+from replication.validation import SEED, fail
 
+#: The paper's 10 wheel velocities (written m/s in the paper; the command of the drive).
+PAPER_ACTIONS: tuple[float, ...] = (
+    -200.0,
+    -100.0,
+    -50.0,
+    -25.0,
+    -10.0,
+    10.0,
+    25.0,
+    50.0,
+    100.0,
+    200.0,
+)
 #: The paper's largest wheel command, m/s; commands are clipped to +-this.
 MAX_COMMAND = 200.0
-_RAD2DEG = 180.0 / math.pi
-_CODE_SCALE = 180.0 / 3.14  # the authors' conversion, with their 3.14
+#: Degrees per radian (the true pitch and the pitch rate are read in degrees).
+RAD2DEG = 180.0 / math.pi
 _DISABLE_ACTUATION = int(mujoco.mjtDisableBit.mjDSBL_ACTUATION)
 _mj_step = mujoco.mj_step
 
@@ -52,12 +66,52 @@ def true_pitch_deg(w: float, x: float, y: float, z: float) -> float:
     """Pitch (rotation about body y, Z-Y-X Euler) of a unit quaternion, degrees."""
     s = 2.0 * (w * y - z * x)
     s = 1.0 if s > 1.0 else (-1.0 if s < -1.0 else s)
-    return math.asin(s) * _RAD2DEG
+    return math.asin(s) * RAD2DEG
 
 
 def quat_y_reading(y: float) -> float:
     """The authors' pitch "degrees": ``imu.orientation.y * 180 / 3.14``."""
-    return y * _CODE_SCALE
+    return y * QUAT_Y_SCALE
+
+
+def clip_command(v: float) -> float:
+    """The wheel command clipped to +-:data:`MAX_COMMAND` m/s."""
+    return MAX_COMMAND if v > MAX_COMMAND else (-MAX_COMMAND if v < -MAX_COMMAND else v)
+
+
+def true_pitch_limit(scenario: str | Scenario) -> float:
+    """The scenario's pitch limit in true-pitch degrees (for plotting true pitch).
+
+    With the authors' quaternion-y reading the limit ``L`` "degrees" is
+    ``2 asin(L / (180 / 3.14))`` radians of true pitch (9.75 degrees for the code's 4.873).
+    """
+    sc = get(scenario)
+    if sc.pitch_reading == "true":
+        return float(sc.pitch_limit)
+    return math.degrees(2.0 * math.asin(min(1.0, sc.pitch_limit / QUAT_Y_SCALE)))
+
+
+class CommandHold:
+    """The diff-drive plugin's update clock: with a ``period`` > 0 s, a new wheel command
+    takes effect only once every ``period`` s of simulated time (the plugin's 10 Hz
+    ``updateRate``); in between, the previous one is held. ``period`` 0: no hold."""
+
+    def __init__(self, period: float):
+        """A clock that is due at once (time 0)."""
+        self.period = period
+        self.next_update = 0.0
+
+    def reset(self) -> None:
+        """A new episode: the first command takes effect at once."""
+        self.next_update = 0.0
+
+    def due(self, t: float) -> bool:
+        """True if a command issued at simulated time ``t`` takes effect (the clock then
+        moves on by one period); False while the previous command is held."""
+        if t + 1e-9 < self.next_update:
+            return False
+        self.next_update += self.period
+        return True
 
 
 class Physics(dm_mujoco.Physics):
@@ -81,7 +135,7 @@ class Physics(dm_mujoco.Physics):
 
     def pitch_rate(self) -> float:
         """Chassis angular velocity about its own y axis, degrees/s (the gyro's y)."""
-        return float(self.named.data.qvel["root"][4]) * _RAD2DEG
+        return float(self.named.data.qvel["root"][4]) * RAD2DEG
 
     def wheel_speeds(self) -> np.ndarray:
         """Wheel joint speeds (left, right) relative to the chassis, rad/s."""
@@ -240,7 +294,7 @@ class Balance(base.Task):
     def __init__(self, scenario: Scenario, random=None):
         """Initializes the task for a scenario; ``random`` seeds the initial tilt."""
         self.scenario = scenario
-        self._next_update = 0.0
+        self.hold = CommandHold(scenario.command_hold)
         super().__init__(random=random)
 
     def initialize_episode(self, physics: Physics) -> None:
@@ -251,7 +305,7 @@ class Balance(base.Task):
         """
         tilt = self.random.uniform(-self.scenario.init_tilt, self.scenario.init_tilt)
         physics.set_pitch(tilt)
-        self._next_update = 0.0
+        self.hold.reset()
         super().initialize_episode(physics)
 
     def action_spec(self, physics: Physics) -> specs.BoundedArray:
@@ -262,14 +316,9 @@ class Balance(base.Task):
 
     def apply_command(self, physics: Physics, v: float) -> None:
         """Sets both servo targets to v / r, honouring the plugin's command hold."""
-        hold = self.scenario.command_hold
-        t = physics.data.time
-        if hold > 0.0:
-            if t + 1e-9 < self._next_update:
-                return
-            self._next_update += hold
-        v = MAX_COMMAND if v > MAX_COMMAND else (-MAX_COMMAND if v < -MAX_COMMAND else v)
-        target = v / model.WHEEL_RADIUS
+        if self.hold.period > 0.0 and not self.hold.due(physics.data.time):
+            return
+        target = clip_command(v) / model.WHEEL_RADIUS
         physics.data.ctrl[0] = target
         physics.data.ctrl[1] = target
 
@@ -352,8 +401,7 @@ class BalanceEnvironment(control.Environment):
         # Live views (never handed out: the observation copies them).
         self._quat = self._qpos[self._qadr + 3 : self._qadr + 7]
         self._wheels = self._qvel[left : left + 2]
-        self._hold = scenario.command_hold > 0.0
-        self._hold_seconds = scenario.command_hold
+        self._rate_index = self._vadr + 4  # the free joint's angular velocity about body y
         self.advance = self._make_advance()
 
     # --- the allocation-free core -------------------------------------------------------
@@ -372,8 +420,13 @@ class BalanceEnvironment(control.Environment):
     def reading(self) -> float:
         """Current pitch in the scenario's reading, from ``qpos`` (always current)."""
         if self._quat_y:
-            return float(self._quat[2]) * _CODE_SCALE
+            return quat_y_reading(float(self._quat[2]))
         return true_pitch_deg(*self._quat.tolist())
+
+    def pitch_rate(self) -> float:
+        """Chassis pitch rate, deg/s (the gyro's y): :meth:`Physics.pitch_rate` from the
+        raw array, for the learners' state and the observations."""
+        return float(self._qvel[self._rate_index]) * RAD2DEG
 
     def advance(self, v: float) -> tuple[float, bool, bool]:
         """One iteration at command ``v`` m/s: returns (reading, left_limit, truncated).
@@ -385,29 +438,37 @@ class BalanceEnvironment(control.Environment):
         return self.advance(v)
 
     def _make_advance(self):
-        """:meth:`advance` as a closure over the live arrays (no attribute look-ups)."""
-        task, ctrl, quat = self._task, self._ctrl, self._quat
+        """:meth:`advance` as a closure over the live arrays (no attribute look-ups).
+
+        Built once per environment from the scenario's fields: a per-scenario variant of
+        the iteration (another reading, another command path, extra physics per step)
+        is one more field read here and one more branch bound below, so the common path
+        stays as short as it is. The command hold is the task's :class:`CommandHold`
+        (called only when the scenario holds commands); the clip and the reading are
+        :func:`clip_command`, :func:`quat_y_reading` and :func:`true_pitch_deg`, inlined
+        because a call per iteration costs measurably (``bench/env_speed.py``);
+        ``tests/test_env.py`` checks both paths give the same trajectories.
+        """
+        ctrl, quat = self._ctrl, self._quat
         m, d, nstep = self._model_ptr, self._data_ptr, self._nstep
-        hold, hold_seconds = self._hold, self._hold_seconds
+        hold, due = self.scenario.command_hold > 0.0, self._task.hold.due
         quat_y, limit, cap = self._quat_y, self._limit, self._step_limit
         radius, step, asin, tolist = model.WHEEL_RADIUS, _mj_step, math.asin, quat.tolist
+        hi, lo, scale, deg = MAX_COMMAND, -MAX_COMMAND, QUAT_Y_SCALE, RAD2DEG
 
         def advance(v: float) -> tuple[float, bool, bool]:
-            # Balance.apply_command, inlined (same arithmetic, same hold bookkeeping).
-            if not hold or not (d.time + 1e-9 < task._next_update):
-                if hold:
-                    task._next_update += hold_seconds
-                v = MAX_COMMAND if v > MAX_COMMAND else (-MAX_COMMAND if v < -MAX_COMMAND else v)
+            if not hold or due(d.time):  # Balance.apply_command, inlined
+                v = hi if v > hi else (lo if v < lo else v)
                 ctrl[0] = ctrl[1] = v / radius
             step(m, d, nstep)
             it = self._iteration + 1
             self._iteration = it
-            if quat_y:  # reading(), inlined
-                r = float(quat[2]) * _CODE_SCALE
+            if quat_y:  # quat_y_reading, inlined
+                r = float(quat[2]) * scale
             else:  # true_pitch_deg, inlined
                 w, x, y, z = tolist()
                 s = 2.0 * (w * y - z * x)
-                r = asin(1.0 if s > 1.0 else (-1.0 if s < -1.0 else s)) * _RAD2DEG
+                r = asin(1.0 if s > 1.0 else (-1.0 if s < -1.0 else s)) * deg
             out = not (-limit < r < limit)
             return r, out, (not out) and it >= cap
 
@@ -426,7 +487,7 @@ class BalanceEnvironment(control.Environment):
         """:meth:`Balance.get_observation` from the raw arrays, given the pitch reading."""
         obs = collections.OrderedDict()
         obs["pitch"] = np.array([r])
-        obs["pitch_rate"] = np.array([self._qvel[self._vadr + 4] * _RAD2DEG])
+        obs["pitch_rate"] = np.array([self.pitch_rate()])
         obs["wheel_speed"] = self._wheels.copy()
         obs["orientation"] = self._quat.copy()
         return obs
@@ -491,11 +552,8 @@ def load(
             anything is compiled or simulated.
     """
     sc = get(scenario, **overrides)
-    is_int = isinstance(seed, (int, np.integer)) and not isinstance(seed, bool)
-    if not (seed is None or isinstance(seed, np.random.RandomState) or (is_int and seed >= 0)):
-        raise ScenarioError(
-            f"field 'seed' is {seed!r}; allowed: an integer >= 0, a RandomState or None"
-        )
+    if not (seed is None or isinstance(seed, np.random.RandomState) or SEED.accepts(seed)):
+        fail(ScenarioError, "seed", seed, f"{SEED.allowed()}, a RandomState or None", "argument")
     physics = make_physics(sc)
     task = Balance(sc, random=seed)
     return BalanceEnvironment(physics, task, fast=fast)

@@ -15,7 +15,7 @@ import numpy as np
 import pandas as pd
 
 from replication import env as env_mod
-from replication.agents import PAPER_ACTIONS
+from replication.env import PAPER_ACTIONS
 
 #: The random early episodes of the authors' DQN log (``SelfBalanceDeepRLQ.ipynb``).
 AUTHORS_RANDOM_EPISODES = (28, 215)

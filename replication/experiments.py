@@ -309,12 +309,5 @@ def rollout_summary(rollouts: pd.DataFrame) -> pd.DataFrame:
 
 
 def true_pitch_limit(scenario: str | scenarios.Scenario) -> float:
-    """The scenario's pitch limit in true-pitch degrees (for plotting true pitch).
-
-    With the authors' quaternion-y reading the limit ``L`` "degrees" is
-    ``2 asin(L * 3.14 / 180)`` radians of true pitch (9.75 degrees for the code's 4.873).
-    """
-    sc = scenarios.get(scenario)
-    if sc.pitch_reading == "true":
-        return float(sc.pitch_limit)
-    return float(np.degrees(2.0 * np.arcsin(min(1.0, sc.pitch_limit * 3.14 / 180.0))))
+    """The scenario's pitch limit in true-pitch degrees: :func:`replication.env.true_pitch_limit`."""
+    return env_mod.true_pitch_limit(scenario)

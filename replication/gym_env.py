@@ -35,8 +35,7 @@ import numpy as np
 from gymnasium import spaces
 
 from replication import env as env_lib
-from replication.agents import PAPER_ACTIONS
-from replication.agents import RAD2DEG as _RAD2DEG
+from replication.env import PAPER_ACTIONS
 from replication.scenarios import Scenario
 
 #: The paper's action set: wheel velocities in m/s (Section IV, "10 actions").
@@ -87,7 +86,6 @@ class BalanceRobotEnv(gymnasium.Env):
         self._discrete = actions == "discrete"
         self._scale = 1.0 if actions == "continuous" else env_lib.MAX_COMMAND
         self._pitch_rate = bool(pitch_rate)
-        self._qvel = self._env.physics.data.qvel
 
         if self._discrete:
             self.action_space = spaces.Discrete(len(PAPER_ACTIONS))
@@ -142,7 +140,7 @@ class BalanceRobotEnv(gymnasium.Env):
 
     def _observe(self, reading: float) -> np.ndarray:
         if self._pitch_rate:
-            rate = min(max(self._qvel[4] * _RAD2DEG, -PITCH_RATE_BOUND), PITCH_RATE_BOUND)
+            rate = min(max(self._env.pitch_rate(), -PITCH_RATE_BOUND), PITCH_RATE_BOUND)
             return np.array([reading, rate], dtype=np.float32)
         return np.array([reading], dtype=np.float32)
 

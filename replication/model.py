@@ -58,6 +58,7 @@ Notes on translation (each is a measured or documented choice, not a guess):
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 
 # --- URDF numbers (robot3.urdf.xacro) ------------------------------------------------
 CHASSIS_HALF_SIZE = (0.0375, 0.0875, 0.0785)  # m, box 0.075 x 0.175 x 0.157
@@ -190,8 +191,6 @@ def robot_xml(params: ModelParams = ModelParams()) -> str:
 
 
 if __name__ == "__main__":  # python -m replication.model: rewrite the shipped MJCF
-    from pathlib import Path
-
     out = Path(__file__).parent / "assets" / "balance_robot.xml"
     out.write_text(robot_xml())
     print(f"wrote {out}")

@@ -1039,10 +1039,10 @@ def build(
         "",
         markdown_table(discrepancy_table()),
         "",
-        "Deviations of `learnable` from `paper`, and why:",
-        "",
+        "Fields in which `learnable` deviates from `paper`: "
+        + ", ".join(f"`{k}`" for k in scenarios.LEARNABLE_DEVIATIONS)
+        + " (notebook 05's ablation measures each).",
     ]
-    out += [f"- `{k}`: {v}" for k, v in scenarios.LEARNABLE_DEVIATIONS.items()]
     out.append("")
     if figures:
         out += ["## Figures", ""]

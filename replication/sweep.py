@@ -54,6 +54,7 @@ from replication import paths, scenarios
 from replication.agents import AGENTS, ConfigError, make_config
 from replication.scenarios import ScenarioError
 from replication.train import COLUMNS
+from replication.validation import SweepError
 
 #: The per-episode columns of a run's table (defined by the training loop); config
 #: columns that would collide with them are prefixed ``agent_``.
@@ -88,10 +89,6 @@ _STALE_SECONDS = 24 * 3600.0
 #: Serialises training inside one process: torch's global generator seeds the initial
 #: weights, so two DQN runs in threads of one Dask worker would race for it.
 _TRAIN_LOCK = threading.Lock()
-
-
-class SweepError(ValueError):
-    """A bad run specification or sweep parameter, or a run that failed."""
 
 
 # ======================================================================================

@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import math
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -23,17 +22,19 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import torch
+from tqdm.auto import tqdm
 
 from replication import env as env_mod
 from replication.agents import (
-    ConfigError,
     DQNAgent,
     DQNConfig,
+    LearnerConfig,
     QLearningAgent,
     QLearningConfig,
     make_config,
 )
 from replication.scenarios import Scenario, get
+from replication.validation import POSITIVE, SEED, ConfigError, OrNone, fail
 
 COLUMNS = (
     "episode",
@@ -116,20 +117,6 @@ def seed_everything(seed: int) -> tuple[np.random.RandomState, np.random.Generat
     return np.random.RandomState(int(task_seed)), np.random.default_rng(int(agent_seed))
 
 
-def _check_run(kind_or_config, episodes: int, seed: int):
-    if isinstance(kind_or_config, (QLearningConfig, DQNConfig)):
-        cfg = kind_or_config
-    elif isinstance(kind_or_config, str):
-        cfg = make_config(kind_or_config)
-    else:
-        raise ConfigError(f"agent must be 'qlearning', 'dqn' or a config, got {kind_or_config!r}")
-    if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
-        raise ConfigError(f"field 'episodes' is {episodes!r}; allowed: an integer >= 1")
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-        raise ConfigError(f"field 'seed' is {seed!r}; allowed: an integer >= 0")
-    return cfg
-
-
 def make_agent(cfg, rng: np.random.Generator, scenario: Scenario):
     """The agent for a config, on a scenario."""
     if isinstance(cfg, QLearningConfig):
@@ -158,23 +145,40 @@ def train(
             learning checks; ``None`` runs all episodes).
         **agent_fields: config fields by name when ``agent`` is a name (e.g. ``alpha=0.7``).
 
-    Every argument is checked before anything is compiled or simulated.
+    Every argument is checked before anything is compiled or simulated; objects already
+    resolved (a config, a :class:`Scenario`) are used as they are (they checked themselves).
     """
-    if agent_fields:
-        if not isinstance(agent, str):
-            raise ConfigError("pass config fields either in the config or by name, not both")
-        agent = make_config(agent, **agent_fields)
-    cfg = _check_run(agent, episodes, seed)
-    if stop_after_full is not None and (
-        isinstance(stop_after_full, bool)
-        or not isinstance(stop_after_full, int)
-        or stop_after_full < 1
-    ):
-        raise ConfigError(
-            f"field 'stop_after_full' is {stop_after_full!r}; allowed: None or an integer >= 1"
-        )
-    sc = get(scenario)
-    task_random, rng = seed_everything(int(seed))
+    if isinstance(agent, str):
+        cfg = make_config(agent, **agent_fields)
+    elif isinstance(agent, LearnerConfig) and not agent_fields:
+        cfg = agent
+    elif isinstance(agent, LearnerConfig):
+        raise ConfigError("pass config fields either in the config or by name, not both")
+    else:
+        fail(ConfigError, "agent", agent, "'qlearning', 'dqn' or a config", "argument")
+    POSITIVE.check("episodes", episodes, ConfigError, "argument")
+    SEED.check("seed", seed, ConfigError, "argument")
+    OrNone(POSITIVE).check("stop_after_full", stop_after_full, ConfigError, "argument")
+    sc = scenario if isinstance(scenario, Scenario) else get(scenario)
+    return run(cfg, sc, int(episodes), int(seed), progress, stop_after_full)
+
+
+def run(
+    cfg: QLearningConfig | DQNConfig,
+    scenario: Scenario,
+    episodes: int,
+    seed: int,
+    progress: bool = False,
+    stop_after_full: int | None = None,
+) -> TrainResult:
+    """:func:`train` from resolved, checked objects (a run spec's): no checks repeated.
+
+    The training loop itself: seeds everything from ``seed``, compiles the scenario's
+    model and runs ``episodes`` episodes (fewer if the values diverge, or after
+    ``stop_after_full`` full-length episodes).
+    """
+    sc = scenario
+    task_random, rng = seed_everything(seed)
     e = env_mod.load(sc, seed=task_random)
     ag = make_agent(cfg, rng, sc)
 
@@ -185,8 +189,6 @@ def train(
     diverged_at = None
     bar = None
     if progress:
-        from tqdm.auto import tqdm
-
         bar = tqdm(total=episodes, desc=f"{cfg.kind} {sc.name} seed {seed}", leave=False)
     n_done = episodes
     n_full = 0
@@ -222,18 +224,4 @@ def train(
             "wall_time_s": wall[:n_done],
         }
     )
-    return TrainResult(table, ag.state_dict(), cfg, sc, int(seed), diverged_at, ag)
-
-
-def summary(table: pd.DataFrame) -> dict:
-    """The first full-length episode (numbered from 1, None if none) and the mean return of
-    the last 100 episodes. Full-length = truncated at the cap, as in the report."""
-    full = np.flatnonzero(table["truncated"].to_numpy())
-    first = int(full[0]) + 1 if len(full) else None
-    last = table["return"].tail(100)
-    return {
-        "first_full_episode": first,
-        "last100_mean_return": float(last.mean()) if len(last) else math.nan,
-        "full_episodes": int(len(full)),
-        "episodes": int(len(table)),
-    }
+    return TrainResult(table, ag.state_dict(), cfg, sc, seed, diverged_at, ag)

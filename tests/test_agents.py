@@ -92,8 +92,10 @@ class ScriptedEnv:
     def __init__(self, readings, cap=2000):
         self.readings = list(readings)
         self.scenario = SimpleNamespace(max_iterations=cap)
-        self.physics = SimpleNamespace(data=SimpleNamespace(qvel=np.zeros(8)))
         self.commands = []
+
+    def pitch_rate(self):
+        return 0.0
 
     def reset_reading(self):
         self.i = 0

@@ -51,9 +51,10 @@ def test_authors_dqn_recipe_does_not_learn():
 def test_qlearning_full_runs_keep_balancing(alpha):
     """Whole 1500-episode runs: the last 100 episodes average over half the cap."""
     means = [
-        train.summary(train.train("qlearning", "learnable", 1500, seed=s, alpha=alpha).table)[
-            "last100_mean_return"
-        ]
+        train.train("qlearning", "learnable", 1500, seed=s, alpha=alpha)
+        .table["return"]
+        .tail(100)
+        .mean()
         for s in range(5)
     ]
     assert sorted(means)[2] > 1000, means

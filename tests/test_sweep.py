@@ -70,7 +70,7 @@ def test_grid_is_the_product_of_vary_and_seeds():
     [
         (
             lambda: sweep.grid("qlearning", scenario="nope", seeds=[0], episodes=5),
-            "Unknown scenario 'nope'",
+            "unknown scenario 'nope'",
         ),
         (lambda: sweep.grid("qlearning", seeds=[0], episodes=5, alpha=1.5), "'alpha' is 1.5"),
         (lambda: sweep.grid("qlearning", seeds=[], episodes=5), "parameter 'seeds' is empty"),
