@@ -97,8 +97,10 @@ velocity-reset world with the motors holding the wheels (target 0, fmax 5 N m), 
 chassis set back to exactly 0 pitch about the axle at the new axle height after every step
 (gravity alone would pitch it by ~6e-6 q_y per step), until the axle moves less than
 1e-9 m in a step (about 730 steps of 1 ms; the sink is 2.076 mm, first guess 2.135 mm).
-Every measurement starts from that axle height, pitched about the axle, at rest. The
-number of settle steps and the last step's motion are written to the JSON.
+Every measurement starts from that axle height, pitched about the axle, at rest, in a
+world of its own with libode's random generator seeded to 0 (quickstep reorders constraint
+rows at random; other seeds move the gravity quantum by ~0.04 %, the saturated ones not at
+all). The number of settle steps and the last step's motion are written to the JSON.
 
 Not reproduced: Gazebo's ODE fork (``deps/opende``) differs from libode 0.16 in its
 quickstep: it solves the contact problem twice, with and without the ERP correction
@@ -221,6 +223,7 @@ _LIBODE.dWorldGetQuickStepW.restype = ctypes.c_double
 _LIBODE.dWorldGetQuickStepNumIterations.argtypes = [ctypes.c_void_p]
 _LIBODE.dWorldGetQuickStepNumIterations.restype = ctypes.c_int
 _LIBODE.dGetConfiguration.restype = ctypes.c_char_p
+_LIBODE.dRandSetSeed.argtypes = [ctypes.c_ulong]
 
 
 def _world_id(world: ode.World) -> int:
@@ -255,7 +258,10 @@ def true_pitch_deg(w: float, x: float, y: float, z: float) -> float:
 class Robot:
     """The URDF robot on Gazebo's floor in a libode world with Gazebo's settings."""
 
-    def __init__(self, fmax: float = 5.0, com_x: float = M.CHASSIS_COM_X_URDF):
+    def __init__(self, fmax: float = 5.0, com_x: float = M.CHASSIS_COM_X_URDF, seed: int = 0):
+        # quickstep reorders the constraint rows at random (RANDOMLY_REORDER_CONSTRAINTS)
+        # with libode's global generator; Gazebo seeds it too (``ODEPhysics::SetSeed``).
+        _LIBODE.dRandSetSeed(seed)
         self.world = ode.World()
         wid = _world_id(self.world)
         self.world.setGravity((0.0, 0.0, -GRAVITY))
@@ -436,6 +442,15 @@ class Robot:
             "max_pitch_per_step_deg": drift,
         }
 
+    @classmethod
+    def settled_at(cls, axle_z: float, fmax: float = 5.0) -> Robot:
+        """A new world with the robot at a settled axle height (each measurement gets its
+        own, so that no solver state, e.g. warm-started joint forces, carries over)."""
+        robot = cls(fmax=fmax)
+        robot.settled_axle_z = axle_z
+        robot.reset(0.0)
+        return robot
+
     def reset(self, pitch_deg: float = 0.0) -> None:
         """Back to the settled start (pitched about the axle), at rest."""
         self.place(pitch_deg, self.settled_axle_z)
@@ -504,13 +519,18 @@ def measure(quick: bool = False) -> dict:
     t0 = time.perf_counter()
     robot = Robot(fmax=5.0)
     settle = robot.settle()
+    z = robot.settled_axle_z
+
+    def new(fmax: float) -> Robot:
+        return Robot.settled_at(z, fmax)
+
     torques = (5.0,) if quick else TORQUES
     quanta = {}
     for fmax in torques:
         for v in COMMANDS:
-            quanta[f"{fmax:g}/{v:+g}"] = {"fmax": fmax, "v": v, **quantum(robot, v, fmax)}
-    gravity = {f"{fmax:g}": {"fmax": fmax, **quantum(robot, 0.0, fmax)} for fmax in torques}
-    falls = {} if quick else {f"{t:+g}": fall_steps(robot, t) for t in TILTS}
+            quanta[f"{fmax:g}/{v:+g}"] = {"fmax": fmax, "v": v, **quantum(new(fmax), v, fmax)}
+    gravity = {f"{f:g}": {"fmax": f, **quantum(new(f), 0.0, f)} for f in torques}
+    falls = {} if quick else {f"{t:+g}": fall_steps(new(5.0), t) for t in TILTS}
     return {
         "engine": "ODE",
         "libode": _LIBODE.dGetConfiguration().decode(),
@@ -532,6 +552,7 @@ def measure(quick: bool = False) -> dict:
             "mu_t1": min(M.WHEEL_MU1, GROUND_MU),
             "mu2_t2": min(M.WHEEL_MU2, GROUND_MU2),
             "contact_mode": CONTACT_MODE,
+            "dRandSetSeed": 0,
         },
         "friction_directions": friction_directions(robot),
         "settle": settle,
