@@ -9,7 +9,7 @@ export PYTHONHASHSEED := 0
 export OMP_NUM_THREADS ?= 1
 export MKL_NUM_THREADS ?= 1
 
-.PHONY: help venv test test-slow lint format lock bench clean replicate lab view
+.PHONY: help venv test test-slow lint format lock bench clean replicate lab view cross-check-ode
 
 help:  ## list the targets
 	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | sed 's/:.*## /\t/'
@@ -47,6 +47,20 @@ bench: $(STAMP)  ## speed benchmarks (ratios measured side by side; a few minute
 	$(PY) bench/env_speed.py
 	$(PY) bench/train_speed.py --scenario learnable
 	$(PY) bench/train_speed.py --scenario original-code
+
+# Optional engine cross-check (not part of test or replicate): the URDF robot in ODE, the
+# engine Gazebo classic ran (Debian's python3-pyode under the system python), against the
+# project's MuJoCo model, in the authors' velocity-reset world. Writes CROSS_CHECK_DIR.
+SYSTEM_PYTHON := /usr/bin/python3
+CROSS_CHECK_DIR ?= build/cross-check-ode
+cross-check-ode: $(STAMP)  ## optional: ODE (Debian python3-pyode) vs MuJoCo in the velocity-reset world, one table
+	@$(SYSTEM_PYTHON) -c "import ode, numpy" 2>/dev/null || { \
+		echo "installing Debian's python3-pyode and python3-numpy"; \
+		SUDO=$$( [ "$$(id -u)" = 0 ] || echo sudo ); \
+		$$SUDO apt-get update -qq && \
+		DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -qq python3-pyode python3-numpy; }
+	$(SYSTEM_PYTHON) tools/ode_crosscheck.py --out $(CROSS_CHECK_DIR)/ode.json
+	$(PY) -m replication.crosscheck --ode $(CROSS_CHECK_DIR)/ode.json --out-dir $(CROSS_CHECK_DIR)
 
 clean:  ## remove the venv and caches
 	rm -rf $(VENV) .pytest_cache .ruff_cache
