@@ -1,7 +1,10 @@
 """Environment stepping speed against the bare physics, measured side by side in one run.
 
 For each scenario, prints iterations/s of
-  (a)  a bare ``mj_step(m, d, nstep=control_period)`` loop over the same compiled model,
+  (a)  a bare ``mj_step(m, d, nstep=control_period)`` loop over the same compiled model
+       (in a stepwise scenario such as ``gazebo``: per physics step, the servo target the
+       world set for that step, ``qvel[:] = 0`` if the scenario resets velocities, and one
+       ``mj_step``: the same physics, none of the bookkeeping),
   (b1) the fast path, ``BalanceEnvironment.step`` with ``fast=True`` (dm_env TimeSteps),
   (b2) the fast core, ``BalanceEnvironment.advance`` (what the training loops call),
   (c)  dm_control's own ``control.Environment.step`` (``fast=False``),
@@ -17,7 +20,8 @@ because the machine is shared and noisy.
 
     .venv/bin/python bench/env_speed.py --iterations 20000 --rounds 5
 
-Goal (issue "balance-robot world"): (b)/(a) >= 0.8.
+Goal (issue "balance-robot world"): (b)/(a) >= 0.8; for ``gazebo`` (issue "the authors'
+Gazebo world"): (b2)/(a) >= 0.8 against the bare per-step loop.
 """
 
 from __future__ import annotations
@@ -25,35 +29,81 @@ from __future__ import annotations
 import argparse
 import statistics
 import time
+import types
 
 import mujoco
 import numpy as np
 
-from replication import env, scenarios
+from replication import env, gazebo, scenarios
 
 SEED = 0
 GAIN = 3.0  # the P controller, m/s per degree of pitch
 
 
 def record(name: str, iterations: int):
-    """One run of the P controller: (commands, servo targets, episode ends, start states)."""
+    """One run of the P controller: (commands, servo targets, episode ends, start states).
+
+    In a stepwise scenario the targets are per physics step (a list per iteration), caught
+    by wrapping the world's ``mj_step`` for the recording only.
+    """
     e = env.load(name, seed=SEED)
     d = e.physics.data
+    stepwise = e.world is not None
+    caught: list[float] = []
+    if stepwise:
+
+        def catching_step(m, data):
+            caught.append(float(data.ctrl[0]))
+            mujoco.mj_step(m, data)
+
+        gazebo.mujoco = types.SimpleNamespace(mj_step=catching_step)
     commands = np.zeros(iterations)
-    targets = np.zeros(iterations)
+    targets: list = [0.0] * iterations
     ends = np.zeros(iterations, dtype=bool)
-    r = e.reset_reading()
-    starts = [(d.qpos.copy(), d.qvel.copy())]
-    for k in range(iterations):
-        v = GAIN * r
-        commands[k] = v
-        r, out, truncated = e.advance(v)
-        targets[k] = d.ctrl[0]
-        if out or truncated:
-            ends[k] = True
-            r = e.reset_reading()
-            starts.append((d.qpos.copy(), d.qvel.copy()))
+    try:
+        r = e.reset_reading()
+        starts = [(d.qpos.copy(), d.qvel.copy())]
+        for k in range(iterations):
+            v = GAIN * r
+            commands[k] = v
+            caught.clear()
+            r, out, truncated = e.advance(v)
+            targets[k] = list(caught) if stepwise else float(d.ctrl[0])
+            if out or truncated:
+                ends[k] = True
+                r = e.reset_reading()
+                starts.append((d.qpos.copy(), d.qvel.copy()))
+    finally:
+        gazebo.mujoco = mujoco
     return commands, targets, ends, starts, d.qpos.copy()
+
+
+def bare_stepwise(name, targets, ends, starts):
+    """The bare loop of a stepwise scenario: per step, the target, the reset, one mj_step."""
+    e = env.load(name, seed=SEED)
+    e.reset()
+    m, d = e.physics.model.ptr, e.physics.data.ptr
+    zero = e.scenario.velocity_reset
+    step, reset, forward = mujoco.mj_step, mujoco.mj_resetData, mujoco.mj_forward
+    ctrl, qpos, qvel = d.ctrl, d.qpos, d.qvel
+    fill = qvel.fill
+    qpos[:], qvel[:] = starts[0]
+    forward(m, d)
+    episode = 0
+    t = time.perf_counter()
+    for k in range(len(targets)):
+        for target in targets[k]:
+            ctrl[0] = ctrl[1] = target
+            if zero:
+                fill(0.0)
+            step(m, d)
+        if ends[k]:
+            episode += 1
+            reset(m, d)
+            qpos[:], qvel[:] = starts[episode]
+            forward(m, d)
+    dt = time.perf_counter() - t
+    return len(targets) / dt, d.qpos.copy()
 
 
 def bare(name, targets, ends, starts):
@@ -128,7 +178,8 @@ def main() -> None:
         for _ in range(a.rounds):
             for key in loops:
                 if key == "a":
-                    rate, qpos = bare(name, targets, ends, starts)
+                    loop = bare_stepwise if scenarios.get(name).stepwise else bare
+                    rate, qpos = loop(name, targets, ends, starts)
                 elif key == "b1":
                     rate, qpos = dm_step(name, commands, fast=True)
                 elif key == "b2":

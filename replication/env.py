@@ -38,6 +38,7 @@ from dm_control.suite import base
 from dm_env import specs
 
 from replication import model
+from replication.gazebo import GazeboWorld
 from replication.scenarios import QUAT_Y_SCALE, Scenario, ScenarioError, get
 from replication.validation import SEED, fail
 
@@ -115,7 +116,23 @@ class CommandHold:
 
 
 class Physics(dm_mujoco.Physics):
-    """Physics of the balance robot, with named accessors (all read by name)."""
+    """Physics of the balance robot, with named accessors (all read by name).
+
+    In a stepwise scenario (:attr:`Scenario.stepwise`) ``world`` is the environment's
+    :class:`~replication.gazebo.GazeboWorld`: :meth:`step` then runs one iteration of it
+    (the iteration's own number of physics steps, each with the plugins' per-step work)
+    and :meth:`reset_context` lets it keep what a reset does not erase.
+    """
+
+    world: GazeboWorld | None = None
+
+    def step(self, nstep: int = 1) -> None:
+        """dm_control's ``step``; in a stepwise scenario one iteration of the world
+        (``nstep``, dm_control's fixed sub-step count, is then not used)."""
+        if self.world is None:
+            super().step(nstep)
+        else:
+            self.world.iterate()
 
     def orientation(self) -> np.ndarray:
         """Chassis orientation quaternion (w, x, y, z), as the IMU reports it."""
@@ -246,6 +263,8 @@ class Physics(dm_mujoco.Physics):
         (``xpos``, contacts, sensors) inside the block are therefore not those of the
         default state: read them after the block.
         """
+        if self.world is not None:
+            self.world.before_reset()
         mujoco.mj_resetData(self.model.ptr, self.data.ptr)
         yield self
         self.after_reset()
@@ -295,6 +314,7 @@ class Balance(base.Task):
         """Initializes the task for a scenario; ``random`` seeds the initial tilt."""
         self.scenario = scenario
         self.hold = CommandHold(scenario.command_hold)
+        self.world: GazeboWorld | None = None  # set by BalanceEnvironment if stepwise
         super().__init__(random=random)
 
     def initialize_episode(self, physics: Physics) -> None:
@@ -306,6 +326,8 @@ class Balance(base.Task):
         tilt = self.random.uniform(-self.scenario.init_tilt, self.scenario.init_tilt)
         physics.set_pitch(tilt)
         self.hold.reset()
+        if self.world is not None:
+            self.world.after_reset(self.random)
         super().initialize_episode(physics)
 
     def action_spec(self, physics: Physics) -> specs.BoundedArray:
@@ -327,10 +349,16 @@ class Balance(base.Task):
         value = float(np.asarray(action, dtype=np.float64).reshape(-1)[0])
         if not math.isfinite(value):
             raise ValueError(f"action 'wheel_velocity_command' must be finite, got {value}")
-        self.apply_command(physics, value)
+        if self.world is not None:
+            self.world.command(clip_command(value))
+        else:
+            self.apply_command(physics, value)
 
     def pitch_reading(self, physics: Physics) -> float:
-        """The agent's pitch in this scenario's reading."""
+        """The agent's pitch in this scenario's reading (in a stepwise scenario the
+        world's, which may be a stale message: :meth:`GazeboWorld.reading`)."""
+        if self.world is not None:
+            return self.world.reading()
         return physics.pitch_reading(self.scenario.pitch_reading)
 
     def in_limit(self, physics: Physics) -> bool:
@@ -402,7 +430,13 @@ class BalanceEnvironment(control.Environment):
         self._quat = self._qpos[self._qadr + 3 : self._qadr + 7]
         self._wheels = self._qvel[left : left + 2]
         self._rate_index = self._vadr + 4  # the free joint's angular velocity about body y
-        self.advance = self._make_advance()
+        self.world = (
+            GazeboWorld(scenario, self._model_ptr, self._data_ptr, self._fresh_reading)
+            if scenario.stepwise
+            else None
+        )
+        physics.world = task.world = self.world
+        self.advance = self._make_stepwise_advance() if self.world else self._make_advance()
 
     # --- the allocation-free core -------------------------------------------------------
     def reset_reading(self) -> float:
@@ -417,7 +451,23 @@ class BalanceEnvironment(control.Environment):
             self._task.initialize_episode(self._physics)
         return self.reading()
 
+    def reseed(self, seed: int) -> None:
+        """Reseeds the task's ``random`` and starts a new session: the next reset draws
+        what ``load(..., seed=seed)`` would first draw, and in a stepwise scenario no
+        previous episode's reading or targets carry over (a seeded reset is reproducible)."""
+        self._task.random.seed(seed)
+        if self.world is not None:
+            self.world.forget()
+
     def reading(self) -> float:
+        """The pitch reading the agent sees now: the current pitch in the scenario's
+        reading, or in a stepwise scenario the world's (a stale message right after a
+        paused reset, :meth:`replication.gazebo.GazeboWorld.reading`)."""
+        if self.world is not None:
+            return self.world.reading()
+        return self._fresh_reading()
+
+    def _fresh_reading(self) -> float:
         """Current pitch in the scenario's reading, from ``qpos`` (always current)."""
         if self._quat_y:
             return quat_y_reading(float(self._quat[2]))
@@ -469,6 +519,27 @@ class BalanceEnvironment(control.Environment):
                 w, x, y, z = tolist()
                 s = 2.0 * (w * y - z * x)
                 r = asin(1.0 if s > 1.0 else (-1.0 if s < -1.0 else s)) * deg
+            out = not (-limit < r < limit)
+            return r, out, (not out) and it >= cap
+
+        return advance
+
+    def _make_stepwise_advance(self):
+        """:meth:`advance` in a stepwise scenario: the command to the world, one iteration
+        of it (a drawn number of physics steps with the plugins' per-step work), and the
+        reading the loop then gets (:class:`replication.gazebo.GazeboWorld`). dm_control's
+        path makes the same calls in the same order (``Balance.before_step``,
+        ``Physics.step``, ``Balance.pitch_reading``), so both stay bit-identical."""
+        world = self.world
+        command, iterate, reading = world.command, world.iterate, world.reading
+        limit, cap, hi, lo = self._limit, self._step_limit, MAX_COMMAND, -MAX_COMMAND
+
+        def advance(v: float) -> tuple[float, bool, bool]:
+            command(hi if v > hi else (lo if v < lo else v))  # clip_command, inlined
+            iterate()
+            it = self._iteration + 1
+            self._iteration = it
+            r = reading()
             out = not (-limit < r < limit)
             return r, out, (not out) and it >= cap
 

@@ -1,4 +1,4 @@
-"""Measurements behind the scenarios' timing choices.
+"""Measurements behind the scenarios' choices, and the match to the authors' own output.
 
 The paper does not say how long one iteration lasted in simulated time. The authors'
 DQN log does say how long their first, random-action episodes lasted: 28-215
@@ -7,15 +7,29 @@ and override, so the evidence for a timing choice is one call away::
 
     >>> from replication import evidence
     >>> evidence.timing_table()          # scenario x (period, hold) -> length quantiles
+
+The authors' printed output (:mod:`replication.authors`) carries the fingerprints of the
+world they ran in: whole-step quanta in the pre-fill trace, direction changes only at the
+plugin's 10 Hz updates, a bounded random walk, zero-reward episodes after failures.
+:func:`prefill_fingerprints` and :func:`log_fingerprints` measure them on any trace or
+log, :func:`fingerprint_values` on a scenario's simulated output, and :func:`match_table`
+puts them beside the authors' values with the rule of :data:`MATCH_TOLERANCE`::
+
+    >>> evidence.authors_fingerprints()["quantum"]   # 4.34e-4 per physics step
 """
 
 from __future__ import annotations
 
+import math
+from collections.abc import Mapping, Sequence
+
 import numpy as np
 import pandas as pd
 
+from replication import authors, scenarios
 from replication import env as env_mod
 from replication.env import PAPER_ACTIONS
+from replication.report import bootstrap_ci
 
 #: The random early episodes of the authors' DQN log (``SelfBalanceDeepRLQ.ipynb``).
 AUTHORS_RANDOM_EPISODES = (28, 215)
@@ -68,4 +82,291 @@ def timing_table(
                         median_in_authors_range=bool(lo <= q50 <= hi),
                     )
                 )
+    return pd.DataFrame(rows)
+
+
+# ======================================================================================
+# Fingerprints of the authors' world: their printed output beside a scenario's
+# ======================================================================================
+#: Transitions at the start of a pre-fill trace left out of the step measures: the
+#: authors' trace moves by a fraction of a step's quantum until the first 10 Hz update
+#: after its start (about transition 53); 100 is past it.
+PREFILL_SKIP = 100
+#: The pre-fill's length: ``memory_size = 1000`` random-action transitions (cell 15).
+PREFILL_ITERATIONS = 1000
+#: A transition "is" n physics steps when ``|change| / quantum`` is within this of n.
+QUANTUM_TOLERANCE = 0.1
+#: The largest whole number of steps one transition is counted as.
+MAX_STEPS = 5
+#: How many of a log's first non-zero episodes the early-length median uses (the authors'
+#: log has 12 before its first episode longer than 600 iterations).
+EARLY_EPISODES = 12
+
+
+def quantum(changes, tolerance: float = QUANTUM_TOLERANCE, max_steps: int = MAX_STEPS):
+    """The per-physics-step change ``q`` of a trace of per-iteration changes, and its fit.
+
+    In a world where every physics step moves the reading by the same amount, every
+    non-zero ``|change|`` is a whole multiple ``n q`` (``n`` the iteration's physics
+    steps). ``q`` is the candidate (a log grid from 1e-6 to 1e-2) under which the largest
+    share of the changes are whole multiples ``1 ... max_steps`` within ``tolerance``;
+    among candidates that fit as well (within 0.005) the largest wins, since ``q/2`` fits
+    the even multiples of ``q`` too. It is then refined as the median of ``|change| / n``
+    over the changes that fit.
+
+    Returns:
+        ``(q, fit)``: the quantum and the share of non-zero changes that are whole
+        multiples of it. A trace without the structure has a low fit: a free pendulum's
+        changes grow smoothly.
+    """
+    d = np.abs(np.asarray(changes, dtype=float))
+    d = d[d > 0]
+    if d.size == 0:
+        return math.nan, math.nan
+    grid = np.geomspace(1e-6, 1e-2, 4001)
+    ratio = d[None, :] / grid[:, None]
+    n = np.rint(ratio)
+    ok = (n >= 1) & (n <= max_steps) & (np.abs(ratio - n) < tolerance)
+    fit = ok.mean(axis=1)
+    i = int(np.flatnonzero(fit >= fit.max() - 0.005)[-1])
+    m = ok[i]
+    return float(np.median(d[m] / n[i, m])), float(m.mean())
+
+
+def steps_per_iteration(changes, q: float, max_steps: int = MAX_STEPS) -> np.ndarray:
+    """Physics steps of each iteration: ``round(|change| / q)``, capped at ``max_steps``."""
+    n = np.rint(np.abs(np.asarray(changes, dtype=float)) / q)
+    return np.minimum(n, max_steps).astype(np.int64)
+
+
+def step_counts(steps, max_steps: int = MAX_STEPS) -> np.ndarray:
+    """How many iterations lasted 0, 1, ..., ``max_steps`` physics steps."""
+    return np.bincount(np.asarray(steps, dtype=np.int64), minlength=max_steps + 1)
+
+
+def reversal_spacing(changes, steps) -> np.ndarray:
+    """Physics steps between successive reversals of the reading's direction.
+
+    Iterations without change are skipped; the spacing between two reversals is the sum
+    of the physics steps of the iterations from one to the next.
+    """
+    d = np.asarray(changes, dtype=float)
+    moving = np.flatnonzero(d != 0)
+    sign = np.sign(d[moving])
+    at = moving[1:][sign[1:] != sign[:-1]]
+    return np.diff(np.cumsum(np.asarray(steps))[at])
+
+
+def true_pitch_range(qy) -> float:
+    """max - min of the true pitch, degrees, of quaternion-y readings (pure pitch)."""
+    deg = np.degrees(2.0 * np.arcsin(np.clip(np.asarray(qy, dtype=float), -1.0, 1.0)))
+    return float(deg.max() - deg.min())
+
+
+def prefill_fingerprints(qy) -> dict[str, float]:
+    """The fingerprints of a random walk without reset, from its raw quaternion-y readings.
+
+    Args:
+        qy: the reading before the first transition, then after each one.
+
+    Returns:
+        ``quantum`` (per-step change), ``quantised`` (share of transitions that are whole
+        numbers of it), ``mean_steps`` and ``steps_1``/``steps_2`` (share of iterations of
+        1 and 2 physics steps), ``reversal_spacing`` (median physics steps between
+        reversals of direction), ``reversals_per_1000`` iterations, and
+        ``pitch_range_deg`` (true pitch, the whole walk). The step measures leave out the
+        first :data:`PREFILL_SKIP` transitions.
+    """
+    qy = np.asarray(qy, dtype=float)
+    d = np.diff(qy)[PREFILL_SKIP:]
+    q, fit = quantum(d)
+    n = steps_per_iteration(d, q)
+    share = step_counts(n) / len(n)
+    spacing = reversal_spacing(d, n)
+    return {
+        "quantum": q,
+        "quantised": fit,
+        "mean_steps": float(np.mean(n)),
+        "steps_1": float(share[1]),
+        "steps_2": float(share[2]),
+        "reversal_spacing": float(np.median(spacing)) if len(spacing) else math.inf,
+        "reversals_per_1000": 1000.0 * (len(spacing) + (len(spacing) > 0)) / len(d),
+        "pitch_range_deg": true_pitch_range(qy),
+    }
+
+
+def log_fingerprints(lengths, cap: int = 2000, early: int = EARLY_EPISODES) -> dict[str, float]:
+    """Fingerprints of a training log: per episode, in order, the iterations it ran.
+
+    An episode that ended on its first iteration (zero reward: the authors' loop prints
+    nothing for it) has length 1.
+
+    Returns:
+        ``zero_share_first50`` (share of zero-reward episodes among the first 50),
+        ``early_median_length`` (median length of the first ``early`` non-zero episodes:
+        the near-random ones, epsilon already below 1 as in the log),
+        ``first_full_real`` (the first full episode, counted in non-zero episodes; inf if
+        none), ``full_share_from_45`` (episodes 45 on, numbered from 0 as printed) and
+        ``full_share_last100``.
+    """
+    n = np.asarray(lengths, dtype=np.int64)
+    zero = n <= 1
+    full = n >= cap
+    real = n[~zero]
+    real_full = np.flatnonzero(real >= cap)
+    return {
+        "zero_share_first50": float(zero[:50].mean()),
+        "early_median_length": float(np.median(real[:early])) if len(real) else math.nan,
+        "first_full_real": float(real_full[0] + 1) if len(real_full) else math.inf,
+        "full_share_from_45": float(full[45:].mean()) if len(n) > 45 else math.nan,
+        "full_share_last100": float(full[-100:].mean()),
+    }
+
+
+def stale_after_failure(lengths, cap: int = 2000) -> tuple[int, int]:
+    """(failed episodes followed by a zero-reward one, failed episodes followed by any).
+
+    A failed episode left the limit after its first iteration (1 < length < cap).
+    """
+    n = np.asarray(lengths, dtype=np.int64)
+    failed = (n[:-1] > 1) & (n[:-1] < cap)
+    return int((failed & (n[1:] <= 1)).sum()), int(failed.sum())
+
+
+def authors_prefill_qy() -> np.ndarray:
+    """The authors' pre-fill as a quaternion-y trace: the first state, then each next."""
+    p = authors.prefill()
+    return np.concatenate([[p["qy"].iloc[0]], p["qy_next"].to_numpy()])
+
+
+def authors_fingerprints() -> dict[str, float]:
+    """Every fingerprint of the authors' own output (pre-fill trace and episode log)."""
+    return {
+        **prefill_fingerprints(authors_prefill_qy()),
+        **log_fingerprints(authors.episode_log()["length"].to_numpy()),
+    }
+
+
+def simulate_prefill(
+    scenario: str | scenarios.Scenario,
+    seed: int = 0,
+    iterations: int = PREFILL_ITERATIONS,
+) -> np.ndarray:
+    """A scenario's counterpart of the authors' pre-fill: random actions, never reset.
+
+    The notebook's pre-fill compared the raw quaternion y with the scaled limit, so it
+    never reset: :data:`PREFILL_ITERATIONS` uniformly random choices among the paper's
+    10 actions from one reset. The limit is lifted (90 degrees) so the walk is not cut.
+
+    Returns:
+        The chassis quaternion's y before the first iteration and after each one.
+    """
+    e = env_mod.load(scenario, seed=seed, pitch_limit=90.0, max_iterations=iterations)
+    rng = np.random.default_rng(seed)
+    e.reset_reading()
+    out = np.empty(iterations + 1)
+    out[0] = e.physics.orientation()[2]
+    for i, a in enumerate(rng.integers(0, len(PAPER_ACTIONS), iterations), 1):
+        e.advance(PAPER_ACTIONS[a])
+        out[i] = e.physics.orientation()[2]
+    return out
+
+
+#: Each fingerprint: (source, label, unit). Source ``prefill`` is measured on a pre-fill
+#: trace, ``log`` on the episode table of the authors' DQN configuration.
+FINGERPRINTS: dict[str, tuple[str, str]] = {
+    "quantum": ("prefill", "per-step change of quaternion y"),
+    "quantised": ("prefill", "share of transitions that are whole numbers of steps"),
+    "mean_steps": ("prefill", "physics steps per iteration, mean"),
+    "steps_1": ("prefill", "share of iterations of 1 physics step"),
+    "steps_2": ("prefill", "share of iterations of 2 physics steps"),
+    "reversal_spacing": ("prefill", "physics steps between reversals, median"),
+    "reversals_per_1000": ("prefill", "reversals of direction per 1000 iterations"),
+    "pitch_range_deg": ("prefill", "true pitch range of the 1000-iteration walk, deg"),
+    "zero_share_first50": ("log", "share of zero-reward episodes in the first 50"),
+    "early_median_length": ("log", "median length of the first 12 non-zero episodes"),
+    "first_full_real": ("log", "first full episode, counted in non-zero episodes"),
+    "full_share_from_45": ("log", "share of full episodes from episode 45 on"),
+    "full_share_last100": ("log", "share of full episodes in the last 100"),
+}
+#: The stated rule: a scenario *matches* a fingerprint if the authors' value lies within
+#: the range of the scenario's per-seed values widened by this share of the authors'
+#: value on each side (the authors ran one seed: is it a plausible draw from the
+#: scenario?); *differs* otherwise; *inconclusive* with fewer than :data:`MATCH_MIN_SEEDS`.
+MATCH_TOLERANCE = 0.15
+MATCH_MIN_SEEDS = 3
+
+
+def match_verdict(authors_value: float, values, tolerance: float = MATCH_TOLERANCE) -> str:
+    """:data:`MATCH_TOLERANCE`'s rule for one fingerprint of one scenario."""
+    v = np.asarray([x for x in values if not math.isnan(x)], dtype=float)
+    if len(v) < MATCH_MIN_SEEDS or math.isnan(authors_value):
+        return "inconclusive"
+    lo, hi = float(v.min()), float(v.max())
+    if math.isinf(authors_value):
+        return "matches" if (lo <= authors_value <= hi) else "differs"
+    slack = tolerance * abs(authors_value)
+    return "matches" if lo - slack <= authors_value <= hi + slack else "differs"
+
+
+def fingerprint_values(
+    scenario: str, seeds: Sequence[int], dqn_lengths: Mapping[int, np.ndarray] | None = None
+) -> pd.DataFrame:
+    """Per seed, every fingerprint of a scenario: its simulated pre-fill, and (when given)
+    the episode lengths of its runs of the authors' DQN configuration.
+
+    Args:
+        scenario: a registered scenario.
+        seeds: the pre-fill seeds (and the keys of ``dqn_lengths``).
+        dqn_lengths: seed -> the lengths of each episode of that seed's run (a zero-reward
+            episode has length 1); None: the log fingerprints are left NaN.
+
+    Returns:
+        One row per seed: ``scenario``, ``seed`` and one column per :data:`FINGERPRINTS`.
+    """
+    cap = scenarios.get(scenario).max_iterations
+    rows = []
+    for seed in seeds:
+        row = {"scenario": scenario, "seed": int(seed)}
+        row.update(prefill_fingerprints(simulate_prefill(scenario, int(seed))))
+        if dqn_lengths is not None and seed in dqn_lengths:
+            row.update(log_fingerprints(dqn_lengths[seed], cap=cap))
+        rows.append(row)
+    return pd.DataFrame(rows).reindex(columns=["scenario", "seed", *FINGERPRINTS])
+
+
+def match_table(values: pd.DataFrame) -> pd.DataFrame:
+    """The match to the authors' output: one row per fingerprint and scenario.
+
+    Args:
+        values: :func:`fingerprint_values` rows of one or more scenarios.
+
+    Returns:
+        Columns ``fingerprint``, ``what``, ``source``, ``authors``, ``scenario``,
+        ``mean``, ``ci_lo``, ``ci_hi`` (95 % bootstrap of the mean over seeds), ``min``,
+        ``max``, ``seeds`` and ``verdict`` (:func:`match_verdict`).
+    """
+    ours = authors_fingerprints()
+    rows = []
+    for name, (source, what) in FINGERPRINTS.items():
+        for scenario, g in values.groupby("scenario", sort=False):
+            v = g[name].to_numpy(dtype=float)
+            v = v[~np.isnan(v)]
+            mean, lo, hi = bootstrap_ci(v.tolist())
+            rows.append(
+                {
+                    "fingerprint": name,
+                    "what": what,
+                    "source": source,
+                    "authors": ours[name],
+                    "scenario": scenario,
+                    "mean": mean,
+                    "ci_lo": lo,
+                    "ci_hi": hi,
+                    "min": float(v.min()) if len(v) else math.nan,
+                    "max": float(v.max()) if len(v) else math.nan,
+                    "seeds": int(len(v)),
+                    "verdict": match_verdict(ours[name], v),
+                }
+            )
     return pd.DataFrame(rows)

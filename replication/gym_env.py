@@ -107,7 +107,7 @@ class BalanceRobotEnv(gymnasium.Env):
         """Starts an episode; ``seed`` reseeds the initial-tilt generator."""
         super().reset(seed=seed)
         if seed is not None:
-            self._env.task.random.seed(seed)
+            self._env.reseed(seed)
         reading = self._env.reset_reading()
         return self._observe(reading), self._info()
 

@@ -97,7 +97,8 @@ def rollout(
         policy: a :class:`Policy`.
         iterations: iteration cap; default the scenario's ``max_iterations``. A larger
             cap runs past the scenario's own truncation.
-        seed: if given, reseeds the task's random generator before the reset (so the
+        seed: if given, reseeds the environment (:meth:`BalanceEnvironment.reseed`: a new
+            session) before the reset (so the
             initial tilt is the one ``env.load(..., seed=seed)`` would draw first).
         on_step: called after every iteration with ``(e, row)`` (e.g. for logging).
 
@@ -116,7 +117,7 @@ def rollout(
     if cap < 1:
         raise ValueError(f"iterations must be >= 1, got {iterations!r}")
     if seed is not None:
-        e.task.random.seed(seed)
+        e.reseed(seed)
     initial = e.reset_reading()
     policy.reset()
     physics = e.physics

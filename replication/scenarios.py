@@ -3,8 +3,14 @@
 A :class:`Scenario` is a frozen record of those choices. The registry holds
 
 * ``paper`` -- the paper's text and the URDF as written;
-* ``original-code`` -- what the authors' code did (quaternion-y pitch, its limit, the
-  iteration length their logs imply);
+* ``gazebo`` -- the world the authors' experiments really ran in, rebuilt from their
+  code: the URDF's second drive plugin zeroes every velocity before every physics step,
+  the diff-drive plugin's 10 Hz clock and its reset, the random length of an iteration of
+  their ROS loop, and the paused reset that makes the first reading stale;
+* ``original-code`` -- an ablation: the authors' reading (quaternion-y pitch and its
+  limit) in a free-dynamics world with 1 ms iterations and no command hold. It was first
+  built as "what the authors' code did" from the random-policy episode lengths alone;
+  the authors' pre-fill trace shows the hold was active, so it is not their world;
 * ``learnable`` -- the smallest set of documented, measured deviations under which a
   controller and the paper's learners can balance (the fields in
   :data:`LEARNABLE_DEVIATIONS`);
@@ -29,11 +35,15 @@ from dataclasses import dataclass, field
 from replication import model
 from replication.validation import (
     POSITIVE,
+    Boolean,
     Choice,
+    Histogram,
     Number,
+    OrNone,
     ScenarioError,
     check_fields,
     check_names,
+    fail,
     unknown,
 )
 
@@ -93,11 +103,82 @@ class Scenario:
     max_iterations: int = 2000
     """Iteration cap per episode (paper: 2000)."""
 
+    # --- the authors' Gazebo world (see replication.gazebo) ----------------------------
+    velocity_reset: bool = False
+    """Zero every velocity (all of ``qvel``) before every physics step. The URDF the
+    launch files spawn (``urdf/robot3.urdf.xacro``, the ``libgazebo_ros_planar_move.so``
+    block) loads ``gazebo_ros_planar_move`` on ``cmd_vel2``, which nothing publishes; its
+    ``UpdateChild`` runs on ``ConnectWorldUpdateBegin`` (before every physics step) and
+    calls ``SetLinearVel``/``SetAngularVel`` with the zero command, which Gazebo classic's
+    ``Model`` applies to every link (``gazebo_plugins/src/gazebo_ros_planar_move.cpp``,
+    kinetic/melodic). The robot cannot build momentum: each step starts from rest."""
+    steps_per_iteration: tuple[float, ...] = ()
+    """Shares of iterations lasting 0, 1, 2, ... physics steps, drawn per iteration from
+    the task's ``random``; empty: every iteration is ``control_period`` steps. The authors'
+    loop let physics run between its ``unpause`` and ``pause`` service calls
+    (``SelfBalanceDeepRLQ.ipynb`` cells 22 and 28), so an iteration lasted a random
+    number of steps; :data:`GAZEBO_STEP_COUNTS` are counted from their pre-fill trace
+    (:func:`replication.evidence.prefill_fingerprints`)."""
+    targets_survive_reset: bool = False
+    """The diff-drive plugin's reset, as ``gazebo_ros_diff_drive.cpp`` (ROS 1,
+    kinetic-devel) does it: ``Reset()`` sets ``last_update_time_`` to the reset time and
+    clears the stored command (``x_ = 0``) but leaves the wheel joints' velocity targets
+    (``SetParam("vel")``), so the previous episode's last targets act until the first
+    ``UpdateChild`` with ``t - last_update_time_ > update_period_`` -- the step starting at
+    ``command_hold + 1 step`` -- which applies the newest command. Updates are checked at
+    the start of every physics step. False: the first command of an episode acts at once
+    and the hold clock restarts at 0."""
+    stale_first_reading: float | None = None
+    """None: the first reading of an episode is the reset state. A number p: the reset
+    happened with physics paused, as in the authors' loop (cell 28 calls ``pause`` before
+    its limit check and ``break`` s before the next ``unpause``), so the reset, the 1 s
+    wait and the first reading saw no physics step and no new IMU message: the episode's
+    first reading is the previous episode's last, and the first iteration's reading,
+    taken right after ``unpause`` and ``publish`` with no wait, is still that stale
+    message with probability p (:data:`GAZEBO_STALE_AFTER_FAILURE`, from the log)."""
+    reset_wait: float = 0.0
+    """Seconds of physics run between the reset and the first reading, the previous
+    targets acting until the plugin's first update (the notebook's ``time.sleep(1)`` when
+    physics was running: only before the pre-fill and the first training episode).
+    Cannot be combined with ``stale_first_reading``: physics running means fresh readings."""
+
     description: str = field(default="", compare=False)
     """One line on what this scenario is for."""
 
     def __post_init__(self) -> None:
+        if isinstance(self.steps_per_iteration, list):  # from JSON
+            object.__setattr__(self, "steps_per_iteration", tuple(self.steps_per_iteration))
         check_fields(self, _BOUNDS, ScenarioError)
+        if self.reset_wait > 0.0 and self.stale_first_reading is not None:
+            fail(
+                ScenarioError,
+                "reset_wait",
+                self.reset_wait,
+                "0 while stale_first_reading is set (physics running during the wait "
+                "means fresh readings); set stale_first_reading=None to wait",
+            )
+        if self.stepwise:
+            steps = self.command_hold / self.physics_dt
+            if abs(steps - round(steps)) > 1e-6:
+                fail(
+                    ScenarioError,
+                    "command_hold",
+                    self.command_hold,
+                    f"a whole number of physics steps ({self.physics_dt:g} s) in a "
+                    "scenario stepped one physics step at a time",
+                )
+
+    @property
+    def stepwise(self) -> bool:
+        """True if an iteration must be simulated one physics step at a time
+        (:mod:`replication.gazebo`): any of the Gazebo-world fields is set."""
+        return (
+            self.velocity_reset
+            or bool(self.steps_per_iteration)
+            or self.targets_survive_reset
+            or self.stale_first_reading is not None
+            or self.reset_wait > 0.0
+        )
 
     @property
     def iteration_seconds(self) -> float:
@@ -136,6 +217,11 @@ _BOUNDS = {
     "pitch_reading": Choice(PITCH_READINGS),
     "pitch_limit": Number(0.0, 90.0, lo_open=True),
     "init_tilt": Number(0.0, 45.0),
+    "velocity_reset": Boolean(),
+    "steps_per_iteration": Histogram(max_len=16),
+    "targets_survive_reset": Boolean(),
+    "stale_first_reading": OrNone(Number(0.0, 1.0)),
+    "reset_wait": Number(0.0, 10.0),
 }
 
 
@@ -168,8 +254,44 @@ ORIGINAL_CODE = Scenario(
     pitch_reading="quat_y",
     pitch_limit=CODE_PITCH_LIMIT,
     command_hold=0.0,
-    description="The authors' code: quaternion-y 'degrees', limit 0.085*180/3.14, and the "
-    "timing their logs imply (1 ms iterations, commands effective at once).",
+    description="An ablation: the authors' quaternion-y reading and limit in a free-dynamics "
+    "world with 1 ms iterations and no command hold (not their world: their pre-fill trace "
+    "shows the hold).",
+)
+
+#: Iterations of 0, 1, 2, 3, 4, 5 physics steps in the authors' pre-fill trace (900
+#: transitions after the first 100), as :func:`replication.evidence.prefill_fingerprints`
+#: counts them; ``tests/test_gazebo.py`` recounts them from the committed trace.
+GAZEBO_STEP_COUNTS: tuple[int, ...] = (11, 315, 510, 57, 5, 2)
+#: (failed episodes followed by a zero-reward episode, failed episodes followed by any)
+#: in the authors' log (:func:`replication.evidence.stale_after_failure` recounts them).
+GAZEBO_STALE_AFTER_FAILURE: tuple[int, int] = (26, 31)
+#: The ROS 1 diff-drive plugin's torque: it reads ``wheelTorque`` (default 5.0,
+#: ``gazebo_ros_diff_drive.cpp`` kinetic-devel ``Load()``: ``getParameter<double>(
+#: wheel_torque, "wheelTorque", 5.0)``) and sets each wheel joint's ``fmax`` to it; the
+#: URDF's ``<torque>10</torque>`` is a name this plugin does not read.
+PLUGIN_DEFAULT_TORQUE = 5.0
+#: Servo gain of the velocity actuator in the velocity-reset world: with every step
+#: starting from rest, ``kv dt / I_wheel = 146`` takes an unclipped joint to 99.3 % of
+#: its target within the step, as ODE's joint motor does; clipped, it applies the torque
+#: limit, as ODE applies ``fmax``. (Without the reset, gains above the explicit bound
+#: chatter: :mod:`replication.model`.)
+GAZEBO_SERVO_GAIN = 10.0
+
+GAZEBO = Scenario(
+    name="gazebo",
+    pitch_reading="quat_y",
+    pitch_limit=CODE_PITCH_LIMIT,
+    torque_limit=PLUGIN_DEFAULT_TORQUE,
+    servo_gain=GAZEBO_SERVO_GAIN,
+    init_tilt=0.0,
+    velocity_reset=True,
+    steps_per_iteration=tuple(c / sum(GAZEBO_STEP_COUNTS) for c in GAZEBO_STEP_COUNTS),
+    targets_survive_reset=True,
+    stale_first_reading=GAZEBO_STALE_AFTER_FAILURE[0] / GAZEBO_STALE_AFTER_FAILURE[1],
+    description="The authors' world, rebuilt from their code: velocities zeroed before every "
+    "physics step, 5 N m wheels, the plugin's 10 Hz clock and reset, random iteration "
+    "lengths, a paused reset with stale first readings; their quaternion-y reading.",
 )
 
 LEARNABLE = Scenario(
@@ -187,7 +309,9 @@ UPRIGHT_COM = Scenario(
     "upright is an equilibrium and staying inside the limit means balancing, not sprinting.",
 )
 
-REGISTRY: dict[str, Scenario] = {s.name: s for s in (PAPER, ORIGINAL_CODE, LEARNABLE, UPRIGHT_COM)}
+REGISTRY: dict[str, Scenario] = {
+    s.name: s for s in (PAPER, GAZEBO, ORIGINAL_CODE, LEARNABLE, UPRIGHT_COM)
+}
 
 
 def deviations(scenario: Scenario, reference: Scenario) -> tuple[str, ...]:
@@ -198,6 +322,25 @@ def deviations(scenario: Scenario, reference: Scenario) -> tuple[str, ...]:
 #: The fields in which ``learnable`` differs from ``paper`` (the ablation of notebook 05
 #: sets each back in turn; the report states, from those runs, what each one does).
 LEARNABLE_DEVIATIONS: tuple[str, ...] = deviations(LEARNABLE, PAPER)
+
+#: The mechanisms of ``gazebo``, each a group of fields set back to ``paper`` 's values
+#: together in its ablation (the velocity reset takes the servo gain with it: the high
+#: gain is only stable when every step starts from rest).
+GAZEBO_MECHANISMS: tuple[tuple[str, ...], ...] = (
+    ("velocity_reset", "servo_gain"),
+    ("torque_limit",),
+    ("command_hold",),
+    ("targets_survive_reset",),
+    ("steps_per_iteration",),
+    ("stale_first_reading",),
+    ("pitch_reading", "pitch_limit"),
+    ("init_tilt",),
+)
+#: Per scenario with an ablation: the groups of fields its ablation undoes in turn.
+ABLATIONS: dict[str, tuple[tuple[str, ...], ...]] = {
+    "learnable": tuple((f,) for f in LEARNABLE_DEVIATIONS),
+    "gazebo": GAZEBO_MECHANISMS,
+}
 
 
 def names() -> tuple[str, ...]:

@@ -271,6 +271,41 @@ class ListOf(Bound):
         return f"{size}{order}, each {self.item.allowed()}"
 
 
+@dataclass(frozen=True)
+class Histogram(Bound):
+    """Empty, or shares of 0, 1, 2, ... (up to ``max_len`` entries): finite numbers >= 0
+    summing to 1 (within 1e-9), with some weight beyond the first entry."""
+
+    max_len: int = 16
+
+    def accepts(self, value: Any) -> bool:
+        """True for an empty sequence or a histogram meeting every condition."""
+        return self.refusal(value) is None
+
+    def refusal(self, value: Any) -> str | None:
+        """None if accepted, else why not (a negative share, a sum other than 1...)."""
+        if not isinstance(value, (list, tuple)):
+            return "not a list"
+        if not value:
+            return None
+        if len(value) > self.max_len:
+            return "too long"
+        if not all(is_number(v) and v >= 0.0 for v in value):
+            return "a share that is negative or not a finite number"
+        if abs(math.fsum(value) - 1.0) > 1e-9:
+            return f"shares sum to {math.fsum(value):g}, not 1"
+        if value[0] >= 1.0:
+            return "all the weight on the first entry"
+        return None
+
+    def allowed(self) -> str:
+        """``empty, or up to 16 shares >= 0 summing to 1 ...``."""
+        return (
+            f"empty, or up to {self.max_len} shares >= 0 of 0, 1, 2, ... summing to 1, "
+            "not all on the first"
+        )
+
+
 #: A run's seed. Tighten here (e.g. ``Integer(0, 2**32 - 1)``) and every seed follows.
 SEED = Integer(lo=0)
 #: A count of episodes, iterations, steps... that must be positive.

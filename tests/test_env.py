@@ -20,13 +20,20 @@ ALL = scenarios.names()
 PATHS = (True, False)
 
 
-def _mixed_actions(seed: int = 0, n_random: int = 10):
+def _push(name: str) -> int:
+    """Iterations of one full command that surely leave the limit: 9-13 in a free world;
+    in the velocity-reset world the pitch moves one step's quantum at a time (about 115
+    iterations from upright, plus the previous targets' 100 steps after a reset)."""
+    return 400 if scenarios.get(name).velocity_reset else 40
+
+
+def _mixed_actions(seed: int = 0, n_random: int = 10, push: int = 40):
     """Random commands, then +200 m/s until the robot is thrown out, then -200, then random."""
     rng = np.random.RandomState(seed)
     for _ in range(n_random):
         yield rng.uniform(-env.MAX_COMMAND, env.MAX_COMMAND, size=1)
     for v in (env.MAX_COMMAND, -env.MAX_COMMAND):
-        for _ in range(40):  # +-200 m/s leaves the limit in 9-13 iterations
+        for _ in range(push):
             yield np.array([v])
     for _ in range(n_random):
         yield rng.uniform(-env.MAX_COMMAND, env.MAX_COMMAND, size=1)
@@ -38,7 +45,7 @@ def _make_contract_case(name: str, fast: bool):
             return env.load(name, seed=7, fast=fast)
 
         def make_action_sequence(self):
-            yield from _mixed_actions()
+            yield from _mixed_actions(push=_push(name))
 
         def test_action_sequence_ends_episodes(self):
             ends = []
@@ -117,7 +124,7 @@ def test_observations_match_specs_and_are_finite(name, fast):
     assert ts.first() and ts.reward is None and ts.discount is None
     _check_against_spec(e, ts)
     n_last = 0
-    for action in _mixed_actions(seed=2):
+    for action in _mixed_actions(seed=2, push=_push(name)):
         ts = e.step(action)
         _check_against_spec(e, ts)
         n_last += ts.last()
@@ -155,7 +162,7 @@ def _pitch_sequence(e, actions):
 @pytest.mark.parametrize("fast", PATHS)
 @pytest.mark.parametrize("name", ALL)
 def test_same_seed_same_trajectory(name, fast):
-    actions = list(_mixed_actions(seed=3, n_random=30))
+    actions = list(_mixed_actions(seed=3, n_random=30, push=_push(name)))
     a = _pitch_sequence(env.load(name, seed=11, fast=fast), actions)
     b = _pitch_sequence(env.load(name, seed=11, fast=fast), actions)
     c = _pitch_sequence(env.load(name, seed=12, fast=fast), actions)
@@ -164,7 +171,7 @@ def test_same_seed_same_trajectory(name, fast):
     assert not np.array_equal(a, c, equal_nan=True)
 
 
-@pytest.mark.parametrize("name", ALL)
+@pytest.mark.parametrize("name", [n for n in ALL if scenarios.get(n).init_tilt > 0])
 def test_successive_resets_differ(name):
     e = env.load(name, seed=5)
     tilts = []
@@ -174,6 +181,14 @@ def test_successive_resets_differ(name):
     assert len(set(tilts)) == len(tilts)
     assert max(abs(t) for t in tilts) <= e.scenario.init_tilt
     assert np.std(tilts) > 0.1  # spread over +-1 degree, not a rounding jitter
+
+
+@pytest.mark.parametrize("name", [n for n in ALL if scenarios.get(n).init_tilt == 0])
+def test_zero_tilt_resets_to_the_spawn_pose(name):
+    e = env.load(name, seed=5)
+    for _ in range(3):
+        e.reset()
+        assert e.physics.pitch() == 0.0
 
 
 def test_random_state_seed_is_accepted():
@@ -268,8 +283,11 @@ def test_termination_gives_reward_zero_and_discount_zero(name, fast):
     e = env.load(name, seed=0, fast=fast)
     ts = e.reset()
     limit = e.scenario.pitch_limit
+    # A held wheel lets a free robot fall; with every velocity reset it only creeps, so
+    # there a constant command drives it out.
+    command = 10.0 if e.scenario.velocity_reset else 0.0
     while not ts.last():
-        ts = e.step([0.0])
+        ts = e.step([command])
         if not ts.last():
             assert abs(ts.observation["pitch"][0]) < limit
             assert ts.reward == 1.0 and ts.discount == 1.0

@@ -74,7 +74,7 @@ def test_make_with_scenario_and_overrides():
 @pytest.mark.parametrize(
     "kwargs, match",
     [
-        ({"scenario": "no-such-scenario"}, "allowed: paper, original-code, learnable"),
+        ({"scenario": "no-such-scenario"}, "allowed: paper, gazebo, original-code, learnable"),
         ({"scenario": "paper", "contrl_period": 2}, "contrl_period"),
         ({"scenario": "paper", "control_period": 0}, "control_period"),
     ],

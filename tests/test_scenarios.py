@@ -9,7 +9,13 @@ from replication.scenarios import ScenarioError
 
 
 def test_registry_has_the_scenarios():
-    assert set(scenarios.names()) == {"paper", "original-code", "learnable", "upright-com"}
+    assert set(scenarios.names()) == {
+        "paper",
+        "gazebo",
+        "original-code",
+        "learnable",
+        "upright-com",
+    }
 
 
 def test_paper_defaults_are_the_papers():
@@ -56,7 +62,7 @@ def test_bad_values_name_the_field_and_the_allowed_range(kwargs, field):
 
 
 def test_unknown_scenario_lists_the_registered_ones():
-    with pytest.raises(ScenarioError, match="paper, original-code, learnable"):
+    with pytest.raises(ScenarioError, match="paper, gazebo, original-code, learnable"):
         env.load("no-such-scenario")
 
 

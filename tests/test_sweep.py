@@ -111,7 +111,7 @@ def test_run_sweep_validates_every_spec_before_running_any(tmp_path):
         ({"alpha": 0.0}, "parameter 'alpha' is 0.0"),
         ({"seeds": []}, "parameter 'seeds' is []"),
         ({"seeds": [0, 0]}, "distinct"),
-        ({"scenario": "gazebo"}, "parameter 'scenario' is 'gazebo'"),
+        ({"scenario": "no-such"}, "parameter 'scenario' is 'no-such'"),
         ({"compared_scenarios": ["paper", "x"]}, "bad: 'x'"),
         ({"episodes": 0}, "parameter 'episodes' is 0"),
         ({"run1_hidden": [20, 0]}, "parameter 'run1_hidden'"),
