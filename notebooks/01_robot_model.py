@@ -29,11 +29,9 @@ render_width: int = 640  # Fig. 2 render width, pixels
 render_height: int = 480  # Fig. 2 render height, pixels
 
 # %%
-from IPython.display import Image, display
+from replication import figures, parameters, scenarios
 
-from replication import figures, scenarios, sweep
-
-sweep.check_parameters(
+parameters.check(
     scenario=scenario,
     seeds=seeds,
     episodes=episodes,
@@ -49,8 +47,7 @@ sc
 
 # %%
 fig, blocks = figures.model_block_diagram(sc)
-fig1 = figures.save(fig, "fig1_model_block_diagram", blocks)
-display(Image(filename=fig1["png"]))
+figures.show(fig, "fig1_model_block_diagram", blocks)
 
 # %% [markdown]
 # ## Fig. 2 — The model (MuJoCo render, in place of the Gazebo model)
@@ -59,8 +56,7 @@ display(Image(filename=fig1["png"]))
 fig, geoms, images = figures.robot_render(
     scenario, seed=seeds[0], height=render_height, width=render_width, cameras=("free", "side")
 )
-fig2 = figures.save(fig, "fig2_mujoco_model", geoms)
-display(Image(filename=fig2["png"]))
+figures.show(fig, "fig2_mujoco_model", geoms)
 geoms
 
 # %% [markdown]
@@ -68,5 +64,4 @@ geoms
 
 # %%
 fig, blocks = figures.controller_block_diagram(sc)
-fig3 = figures.save(fig, "fig3_controller_block_diagram", blocks)
-display(Image(filename=fig3["png"]))
+figures.show(fig, "fig3_controller_block_diagram", blocks)

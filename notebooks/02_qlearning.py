@@ -30,11 +30,12 @@ moving_average: int = 100  # the authors' smoothing window for the second panel 
 recorded_count: int = 2  # seeds per alpha whose greedy rollout goes into the Rerun recording
 
 # %%
-from IPython.display import Image, display
+from replication import figures, parameters, paths, recording
+from replication.analysis import measures
+from replication.paper import experiments, settings
+from replication.runs import sweep
 
-from replication import experiments, figures, paths, recording, report, sweep
-
-sweep.check_parameters(
+parameters.check(
     scenario=scenario,
     seeds=seeds,
     episodes=episodes,
@@ -44,33 +45,26 @@ sweep.check_parameters(
     moving_average=moving_average,
     recorded_count=recorded_count,
 )
+setting = settings.FIG4_QLEARNING.but(alphas=tuple(alphas), gamma=gamma)
 
 # %% [markdown]
 # ## Compute: the sweep (cached; only missing runs are trained)
 
 # %%
-specs = experiments.qlearning_specs(scenario, seeds, episodes, iterations, alphas, gamma)
+specs = experiments.specs(setting, scenario, seeds, episodes, iterations)
 table = sweep.run_sweep(specs)
 table.to_parquet(paths.data() / "02_qlearning_episodes.parquet", index=False)
-report.run_summary(table)
+measures.run_summary(table)
 
 # %% [markdown]
-# ## Fig. 4 — Rewards for different α
+# ## Fig. 4 — Rewards for different α, as run and with the authors' moving average
 
 # %%
-fig, summary, per_seed = figures.rewards_vs_episodes(table, hue="alpha", cap=iterations)
-fig4 = figures.save(fig, "fig4_qlearning", summary, per_seed)
-display(Image(filename=fig4["png"]))
-
-# %% [markdown]
-# The same runs with the authors' 100-episode moving average.
-
-# %%
-fig, summary, per_seed = figures.rewards_vs_episodes(
-    table, hue="alpha", cap=iterations, moving_average=moving_average or None
-)
-fig4_ma = figures.save(fig, "fig4_qlearning_moving_average", summary, per_seed)
-display(Image(filename=fig4_ma["png"]))
+for suffix, window in (("", None), ("_moving_average", moving_average or None)):
+    fig, summary, per_seed = figures.rewards_vs_episodes(
+        table, hue="alpha", title=setting.caption, cap=iterations, moving_average=window
+    )
+    figures.show(fig, setting.stem + suffix, summary, per_seed)
 
 # %% [markdown]
 # ## Rerun recording: greedy rollouts of the trained tables, and the learning curves

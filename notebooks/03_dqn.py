@@ -36,11 +36,14 @@ moving_average: int = 100  # the authors' smoothing window (0: off)
 recorded_count: int = 2  # seeds per configuration whose greedy rollout is recorded
 
 # %%
-from IPython.display import Image, display
+import pandas as pd
 
-from replication import agents, experiments, figures, paths, recording, report, sweep
+from replication import agents, figures, parameters, paths, recording
+from replication.analysis import measures
+from replication.paper import experiments, settings
+from replication.runs import sweep
 
-sweep.check_parameters(
+parameters.check(
     scenario=scenario,
     seeds=seeds,
     episodes=episodes,
@@ -54,89 +57,57 @@ sweep.check_parameters(
     moving_average=moving_average,
     recorded_count=recorded_count,
 )
+runs = {
+    "run1": settings.DQN_RUN1.but(
+        hidden=tuple(run1_hidden), gamma=run1_gamma, alphas=tuple(run1_alphas)
+    ),
+    "run2": settings.DQN_RUN2.but(
+        hidden=tuple(run2_hidden), gamma=run2_gamma, alphas=tuple(run2_alphas)
+    ),
+}
 
 # %% [markdown]
 # ## Fig. 5 — The networks, drawn from the models that are trained
 
 # %%
 fig, layers = figures.dqn_architecture(
-    {
-        f"run 1: {run1_hidden}": agents.DQNConfig(hidden=tuple(run1_hidden)),
-        f"run 2: {run2_hidden}": agents.DQNConfig(hidden=tuple(run2_hidden)),
-    }
+    {f"{name}: {list(s.hidden)}": agents.DQNConfig(hidden=s.hidden) for name, s in runs.items()}
 )
-fig5 = figures.save(fig, "fig5_dqn_architecture", layers)
-display(Image(filename=fig5["png"]))
+figures.show(fig, "fig5_dqn_architecture", layers)
 layers
 
 # %% [markdown]
 # ## Compute: both runs' sweeps (cached)
 
 # %%
-run1_specs = experiments.dqn_specs(
-    scenario, seeds, episodes, iterations, run1_alphas, run1_hidden, run1_gamma
-)
-run2_specs = experiments.dqn_specs(
-    scenario, seeds, episodes, iterations, run2_alphas, run2_hidden, run2_gamma
-)
-run1 = sweep.run_sweep(run1_specs)
-run2 = sweep.run_sweep(run2_specs)
-run1.to_parquet(paths.data() / "03_dqn_run1_episodes.parquet", index=False)
-run2.to_parquet(paths.data() / "03_dqn_run2_episodes.parquet", index=False)
-report.run_summary(run1)
-
-# %%
-report.run_summary(run2)
+specs = {
+    name: experiments.specs(s, scenario, seeds, episodes, iterations) for name, s in runs.items()
+}
+tables = {name: sweep.run_sweep(specs[name]) for name in runs}
+for name, table in tables.items():
+    table.to_parquet(paths.data() / f"03_dqn_{name}_episodes.parquet", index=False)
+measures.run_summary(pd.concat(tables.values(), ignore_index=True))
 
 # %% [markdown]
-# ## Fig. 6 — Rewards for three different α with γ 0.999
+# ## Fig. 6 — three α with γ 0.999 (run 1); Fig. 7 — the new architecture (run 2)
+#
+# Each as run and with the authors' moving average.
 
 # %%
-fig, summary, per_seed = figures.rewards_vs_episodes(
-    run1, hue="alpha", title="Rewards for three different αs with γ 0.999", cap=iterations
-)
-fig6 = figures.save(fig, "fig6_dqn_run1", summary, per_seed)
-display(Image(filename=fig6["png"]))
-
-# %%
-fig, summary, per_seed = figures.rewards_vs_episodes(
-    run1,
-    hue="alpha",
-    title="Rewards for three different αs with γ 0.999",
-    cap=iterations,
-    moving_average=moving_average or None,
-)
-fig6_ma = figures.save(fig, "fig6_dqn_run1_moving_average", summary, per_seed)
-display(Image(filename=fig6_ma["png"]))
-
-# %% [markdown]
-# ## Fig. 7 — Rewards vs Episodes for the new architecture
-
-# %%
-fig, summary, per_seed = figures.rewards_vs_episodes(
-    run2, hue="alpha", title="Rewards vs Episodes for New Architecture", cap=iterations
-)
-fig7 = figures.save(fig, "fig7_dqn_run2", summary, per_seed)
-display(Image(filename=fig7["png"]))
-
-# %%
-fig, summary, per_seed = figures.rewards_vs_episodes(
-    run2,
-    hue="alpha",
-    title="Rewards vs Episodes for New Architecture",
-    cap=iterations,
-    moving_average=moving_average or None,
-)
-fig7_ma = figures.save(fig, "fig7_dqn_run2_moving_average", summary, per_seed)
-display(Image(filename=fig7_ma["png"]))
+for name, s in runs.items():
+    for suffix, window in (("", None), ("_moving_average", moving_average or None)):
+        fig, summary, per_seed = figures.rewards_vs_episodes(
+            tables[name], hue="alpha", title=s.caption, cap=iterations, moving_average=window
+        )
+        figures.show(fig, s.stem + suffix, summary, per_seed)
 
 # %% [markdown]
 # ## Rerun recording: greedy rollouts with their Q values, and the learning curves
 
 # %%
-recorded = [s for s in run1_specs + run2_specs if s.seed in seeds[:recorded_count]]
+recorded = [s for name in runs for s in specs[name] if s.seed in seeds[:recorded_count]]
 with recording.Recording(paths.recordings() / "03_dqn.rrd") as rec:
     greedy = recording.greedy_rollouts(rec, recorded)
-    rec.learning_curves(run1)
-    rec.learning_curves(run2)
+    for table in tables.values():
+        rec.learning_curves(table)
 greedy.groupby(["policy", "seed"])["reward"].sum().rename("iterations held")

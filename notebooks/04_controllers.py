@@ -19,6 +19,10 @@
 # itself and the greedy policy of the DQN of run 2 (2 × 40, γ 0.9, α 0.7). One episode per
 # controller and seed; the seed draws the initial tilt. The DQN runs come from the sweep
 # cache (trained here if missing).
+#
+# Writes, per scenario rolled out, `data/04_rollouts_<scenario>.parquet` (the stacked
+# rollouts, with the settings they were made with): for `scenario`, for `compare_scenario`
+# (controllers only) and for each of `report_scenarios`, which the report (06) reads.
 
 # %% tags=["parameters"]
 scenario: str = "learnable"  # registered scenario: paper, original-code, learnable, upright-com
@@ -29,13 +33,13 @@ include_dqn: bool = True  # roll out the trained DQN greedy policy too
 recorded_count: int = 2  # seeds whose rollouts go into the Rerun recording
 camera_every: int = 250  # a camera frame every this many iterations in the recording (0: none)
 compare_scenario: str = "upright-com"  # the controllers again where upright is an equilibrium
+report_scenarios: list = ["paper", "original-code", "learnable"]  # rolled out for the report (06)
 
 # %%
-from IPython.display import Image, display
+from replication import env, figures, parameters, paths, recording
+from replication.paper import experiments, settings
 
-from replication import experiments, figures, paths, recording, sweep
-
-sweep.check_parameters(
+parameters.check(
     scenario=scenario,
     seeds=seeds,
     episodes=episodes,
@@ -44,48 +48,39 @@ sweep.check_parameters(
     recorded_count=recorded_count,
     camera_every=camera_every,
     compare_scenario=compare_scenario,
+    report_scenarios=report_scenarios,
 )
+stem = settings.FIG8_DQN.stem
 
 # %% [markdown]
 # ## Compute: the DQN runs (cached), then the rollouts, recorded
 
 # %%
-dqn_specs = experiments.fig8_dqn_specs(scenario, seeds, episodes, iterations) if include_dqn else []
-dqn_table = sweep.run_sweep(dqn_specs) if include_dqn else None
-learned = experiments.trained_policies(dqn_specs) if include_dqn else None
 with recording.Recording(
     paths.recordings() / "04_controllers.rrd", camera_every=camera_every
 ) as rec:
-    rollouts = experiments.controller_rollouts(
+    rollouts = experiments.run_fig8(
         scenario,
         seeds,
+        episodes,
         iterations,
-        learned=learned,
+        include_dqn=include_dqn,
         recording=rec,
         record_seeds=seeds[:recorded_count],
     )
-rollouts.to_parquet(paths.data() / "04_controllers_rollouts.parquet", index=False)
 summary = experiments.rollout_summary(rollouts)
 summary.to_csv(paths.data() / "04_controllers_summary.csv", index=False)
 summary
 
 # %% [markdown]
-# ## Fig. 8 — Performance curves (pitch vs time)
+# ## Fig. 8 — Performance curves (pitch vs time), and the first 0.5 s, where the controllers differ most
 
 # %%
-fig, data = figures.pitch_response(rollouts, limit=experiments.true_pitch_limit(scenario))
-fig8 = figures.save(fig, "fig8_controllers", summary, data)
-display(Image(filename=fig8["png"]))
-
-# %% [markdown]
-# The first 0.5 s, where the controllers differ most.
-
-# %%
-fig, data = figures.pitch_response(
-    rollouts, limit=experiments.true_pitch_limit(scenario), max_time=0.5
-)
-fig8_zoom = figures.save(fig, "fig8_controllers_first_half_second", None, data)
-display(Image(filename=fig8_zoom["png"]))
+limit = env.true_pitch_limit(scenario)
+fig, data = figures.pitch_response(rollouts, limit=limit, title=settings.FIG8_DQN.caption)
+figures.show(fig, stem, summary, data)
+fig, data = figures.pitch_response(rollouts, limit=limit, max_time=0.5)
+figures.show(fig, stem + "_first_half_second", None, data)
 
 # %% [markdown]
 # ## Beyond the paper: the same controllers in `compare_scenario`
@@ -95,10 +90,17 @@ display(Image(filename=fig8_zoom["png"]))
 # mass is over the axle, and the model-based LQR is the textbook answer.
 
 # %%
-compared = experiments.controller_rollouts(compare_scenario, seeds, iterations)
-compared.to_parquet(paths.data() / "04_controllers_rollouts_compare.parquet", index=False)
+compared = experiments.run_fig8(compare_scenario, seeds, episodes, iterations, include_dqn=False)
 compared_summary = experiments.rollout_summary(compared)
-fig, data = figures.pitch_response(compared, limit=experiments.true_pitch_limit(compare_scenario))
-fig8_compare = figures.save(fig, "fig8_controllers_" + compare_scenario, compared_summary, data)
-display(Image(filename=fig8_compare["png"]))
+fig, data = figures.pitch_response(compared, limit=env.true_pitch_limit(compare_scenario))
+figures.show(fig, f"{stem}_{compare_scenario}", compared_summary, data)
 compared_summary
+
+# %% [markdown]
+# ## For the report: the rollouts of every scenario it measures (only those not written yet)
+
+# %%
+for_report = {
+    sc: experiments.fig8_rollouts(sc, seeds, episodes, iterations) for sc in report_scenarios
+}
+{sc: f"{len(t)} rows in data/{experiments.rollouts_path(sc).name}" for sc, t in for_report.items()}

@@ -30,11 +30,11 @@ with_ablations: bool = True  # add the one-deviation-off variants of `scenario`
 moving_average: int = 100  # the authors' smoothing window (0: off)
 
 # %%
-from IPython.display import Image, display
+from replication import figures, parameters, paths, recording, scenarios
+from replication.analysis import measures
+from replication.paper import experiments
 
-from replication import experiments, figures, paths, recording, report, scenarios, sweep
-
-sweep.check_parameters(
+parameters.check(
     scenario=scenario,
     seeds=seeds,
     episodes=episodes,
@@ -53,7 +53,7 @@ table = experiments.run_scenarios(
     compared_scenarios, seeds, episodes, iterations, with_ablations=with_ablations, base=scenario
 )
 table.to_parquet(paths.data() / "05_scenarios_episodes.parquet", index=False)
-summary = report.run_summary(table)
+summary = measures.run_summary(table)
 summary.to_csv(paths.data() / "05_scenarios_summary.csv", index=False)
 summary
 
@@ -61,16 +61,11 @@ summary
 # ## Rewards vs episodes, per learner (rows) and scenario variant (columns)
 
 # %%
-fig, curves, per_seed = figures.rewards_grid(table, row="learner", col="variant")
-fig_s = figures.save(fig, "fig_scenarios", curves, per_seed)
-display(Image(filename=fig_s["png"]))
-
-# %%
-fig, curves, per_seed = figures.rewards_grid(
-    table, row="learner", col="variant", moving_average=moving_average or None
-)
-fig_s_ma = figures.save(fig, "fig_scenarios_moving_average", curves, per_seed)
-display(Image(filename=fig_s_ma["png"]))
+for suffix, window in (("", None), ("_moving_average", moving_average or None)):
+    fig, curves, per_seed = figures.rewards_grid(
+        table, row="learner", col="variant", moving_average=window
+    )
+    figures.show(fig, "fig_scenarios" + suffix, curves, per_seed)
 
 # %% [markdown]
 # ## Rerun recording of the learning curves

@@ -15,10 +15,12 @@
 # # 06 · The replication report
 #
 # Every claim of the paper (and of the authors' notebook log) is measured over seeds and
-# given a verdict by the rule in `replication.report` (tested in `tests/test_report.py`).
-# The runs come from the sweep cache that notebooks 02–04 filled (missing ones are
-# trained here), so this notebook can also run on its own. Writes `results/REPORT.md`
-# and a Rerun recording of the learning curve of every cached run of these settings.
+# given a verdict by the rule in `replication.analysis.stats` (tested in
+# `tests/test_report.py`). The runs come from the run store that notebooks 02–05 filled,
+# the controllers' rollouts from the files notebook 04 wrote (`data/04_rollouts_*.parquet`);
+# whatever is missing is computed here, so this notebook can also run on its own. Writes
+# `results/REPORT.md` and a Rerun recording of the learning curve of every stored run of
+# these settings.
 
 # %% tags=["parameters"]
 scenario: str = "learnable"  # headline scenario (measured first; added to claim_scenarios)
@@ -32,9 +34,13 @@ min_seed_count: int = 3  # fewer seeds than this make every verdict inconclusive
 import pandas as pd
 from IPython.display import Markdown, display
 
-from replication import experiments, paths, recording, report, sweep
+from replication import evidence, parameters, paths, recording
+from replication.analysis import measures
+from replication.outputs import provenance, report
+from replication.paper import experiments, verdicts
+from replication.runs import store, sweep
 
-sweep.check_parameters(
+parameters.check(
     scenario=scenario,
     seeds=seeds,
     episodes=episodes,
@@ -45,21 +51,23 @@ sweep.check_parameters(
 measured_in = claim_scenarios if scenario in claim_scenarios else [scenario, *claim_scenarios]
 
 # %% [markdown]
-# ## Compute: the claims' runs (cached) and the controllers' rollouts
+# ## Compute: the claims' runs (stored), the controllers' rollouts (from 04), the evidence
 
 # %%
 claim_tables, training_tables, controller_tables = [], [], []
 for sc in measured_in:
     training = sweep.run_sweep(experiments.paper_specs(sc, seeds, episodes, iterations))
-    learned = experiments.trained_policies(
-        experiments.fig8_dqn_specs(sc, seeds, episodes, iterations)
-    )
-    rollouts = experiments.controller_rollouts(sc, seeds, iterations, learned=learned)
-    claim_tables.append(report.evaluate_claims(training, rollouts, min_seeds=min_seed_count))
+    rollouts = experiments.fig8_rollouts(sc, seeds, episodes, iterations)
+    claim_tables.append(verdicts.evaluate_claims(training, rollouts, min_seeds=min_seed_count))
     training_tables.append(training)
     controller_tables.append(experiments.rollout_summary(rollouts).assign(scenario=sc))
 training = pd.concat(training_tables, ignore_index=True)
 controllers = pd.concat(controller_tables, ignore_index=True)
+# The evidence for `learnable`'s deviations (05's ablation runs) and for the timing.
+ablation = measures.run_summary(
+    experiments.run_scenarios(["learnable"], seeds, episodes, iterations, base="learnable")
+)
+timing = evidence.timing_table()
 
 # %% [markdown]
 # ## Claims and verdicts
@@ -75,8 +83,8 @@ claims[
 # ## The report
 
 # %%
-cached = sweep.read_all(episodes=episodes, iterations=iterations, seeds=seeds)  # these settings
-prov = report.provenance(seeds, sweep.run_info(cached), report.read_pipeline_log())
+stored = store.read_all(episodes=episodes, iterations=iterations, seeds=seeds)  # these settings
+prov = provenance.provenance(seeds, store.run_info(stored), provenance.read_pipeline_log())
 text = report.build(
     claims,
     training=training,
@@ -90,14 +98,16 @@ text = report.build(
     prov=prov,
     figures=sorted(paths.figures().glob("*.png")),
     min_seeds=min_seed_count,
+    ablation=ablation,
+    timing=timing,
 )
 report_path = report.write(text)
 display(Markdown(text))
 
 # %% [markdown]
-# ## Every cached run of these settings: learning curves in one Rerun recording
+# ## Every stored run of these settings: learning curves in one Rerun recording
 
 # %%
 with recording.Recording(paths.recordings() / "learning_curves.rrd") as rec:
-    logged = rec.learning_curves(sweep.load_table(cached))
+    logged = rec.learning_curves(store.load_table(stored))
 logged

@@ -1,8 +1,12 @@
 """Replication of Rahman, Rashid & Hossain (2018), arXiv 1807.08272, in MuJoCo/dm_control.
 
-Modules: :mod:`replication.model` (the MJCF), :mod:`replication.scenarios` (every
-paper-vs-code choice), :mod:`replication.env` (the dm_control task),
-:mod:`replication.gym_env` (a Gymnasium adapter, ``replication/BalanceRobot-v0``).
+The simulation: :mod:`replication.model` (the MJCF), :mod:`replication.scenarios` (every
+paper-vs-code choice), :mod:`replication.env` (the dm_control task), :mod:`~replication.agents`
+and :mod:`~replication.train` (the learners and their loop), :mod:`replication.gym_env` (a
+Gymnasium adapter, ``replication/BalanceRobot-v0``). Above it, one job per folder:
+``runs/`` (keyed, stored, swept runs), ``analysis/`` (statistics and measures),
+``paper/`` (the paper's settings, experiments, claims and discrepancies) and ``outputs/``
+(provenance and the report); the README draws the layers.
 """
 
 import os

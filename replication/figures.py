@@ -2,7 +2,8 @@
 
 Every figure is saved as PNG and PDF under ``results/figures/`` with the data drawn in it
 beside it (``<name>.csv`` for the plotted summary, ``<name>.seeds.parquet`` for per-seed
-curves), so restyling a figure never reruns anything. Titles and axes are the paper's
+curves), so restyling a figure never reruns anything; :func:`show` saves and displays it
+in a notebook. Intervals are :func:`replication.analysis.stats.bootstrap`'s. Titles and axes are the paper's
 ("Rewards vs Episodes", "Episodes", "Rewards").
 
 * Fig. 1 :func:`model_block_diagram`, Fig. 3 :func:`controller_block_diagram` -- drawn
@@ -24,17 +25,22 @@ import matplotlib
 matplotlib.use("Agg")
 
 import matplotlib.pyplot as plt  # noqa: E402
+import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 import seaborn as sns  # noqa: E402
-from matplotlib.patches import FancyArrowPatch, FancyBboxPatch  # noqa: E402
+from IPython.display import Image, display  # noqa: E402
+from matplotlib.patches import Ellipse, FancyArrowPatch, FancyBboxPatch  # noqa: E402
+from torch import nn  # noqa: E402
 
-from replication import paths  # noqa: E402
+from replication import env as env_mod  # noqa: E402
+from replication import model, paths, scenarios  # noqa: E402
+from replication.agents import DQNConfig, QNetwork  # noqa: E402
+from replication.analysis.stats import CI_LEVEL, bootstrap  # noqa: E402
+from replication.env import PAPER_ACTIONS  # noqa: E402
 
-#: Bootstrap resamples for the figures' intervals.
+#: Bootstrap resamples for the figures' intervals (per episode; the claims use more).
 N_BOOT = 1000
-#: Confidence level of the intervals.
-CI_LEVEL = 0.95
 #: The authors' smoothing window (their notebook plots a 100-episode moving average).
 AUTHORS_MOVING_AVERAGE = 100
 
@@ -79,6 +85,16 @@ def save(
     return out
 
 
+def show(
+    fig: plt.Figure,
+    name: str,
+    data: pd.DataFrame | None = None,
+    seeds: pd.DataFrame | None = None,
+) -> None:
+    """:func:`save`, then display the PNG (in a notebook; a no-op elsewhere)."""
+    display(Image(filename=save(fig, name, data, seeds)["png"]))
+
+
 # ======================================================================================
 # Learning curves
 # ======================================================================================
@@ -110,7 +126,6 @@ def curve_stats(
         n_seeds``; per_seed columns ``*by, seed, episode, value``.
     """
     by = list(by)
-    rng = np.random.default_rng(seed)
     rows = []
     per_seed = []
     for keys, g in table.groupby(by, sort=False, dropna=False) if by else [((), table)]:
@@ -121,14 +136,8 @@ def curve_stats(
         index = wide.index
         wide = wide.apply(lambda c, index=index: smooth(c.dropna(), moving_average).reindex(index))
         m = wide.to_numpy(dtype=float)  # (episodes, seeds)
-        n_ep, n_s = m.shape
-        mean = np.nanmean(m, axis=1)
-        if n_s > 1:
-            idx = rng.integers(0, n_s, size=(n_boot, n_s))
-            boot = np.nanmean(m[:, idx], axis=2)  # (episodes, n_boot)
-            lo, hi = np.nanquantile(boot, [(1 - level) / 2, (1 + level) / 2], axis=1)
-        else:
-            lo = hi = mean
+        n_ep = m.shape[0]
+        mean, lo, hi = bootstrap(m, n_boot=n_boot, level=level, seed=seed)
         base = dict(zip(by, keys, strict=True))
         rows.append(
             pd.DataFrame(
@@ -311,8 +320,6 @@ def model_block_diagram(scenario=None) -> tuple[plt.Figure, pd.DataFrame]:
     Returns:
         ``(figure, blocks)``: the blocks and their labels as a table.
     """
-    from replication import model, scenarios
-
     sc = scenarios.get(scenario or "paper")
     setup()
     fig, ax = _canvas(7.6, 3.6)
@@ -380,10 +387,6 @@ def controller_block_diagram(scenario=None) -> tuple[plt.Figure, pd.DataFrame]:
     Returns:
         ``(figure, blocks)``.
     """
-    from matplotlib.patches import Ellipse
-
-    from replication import scenarios
-
     sc = scenarios.get(scenario or "paper")
     setup()
     width, height = 7.6, 2.8
@@ -447,8 +450,6 @@ def render_free_camera(
     distance: float = 0.55,
 ) -> np.ndarray:
     """An RGB image from a free camera looking at the chassis (``mujoco.Renderer``, EGL)."""
-    import mujoco
-
     cam = mujoco.MjvCamera()
     cam.type = mujoco.mjtCamera.mjCAMERA_FREE
     cam.lookat[:] = physics.named.data.xpos["chassis"]
@@ -477,10 +478,6 @@ def robot_render(
     Returns:
         ``(figure, geoms, images)``: the geoms drawn (name, type, size) and the raw images.
     """
-    import mujoco
-
-    from replication import env as env_mod
-
     e = env_mod.load(scenario, seed=seed)
     e.reset_reading()
     mujoco.mj_forward(e.physics.model.ptr, e.physics.data.ptr)
@@ -526,10 +523,6 @@ def network_layers(net_or_config) -> pd.DataFrame:
     Returns:
         One row per layer: ``layer``, ``width``, ``activation``, ``parameters``.
     """
-    from torch import nn
-
-    from replication.agents import DQNConfig, QNetwork
-
     net = net_or_config
     if isinstance(net_or_config, DQNConfig):
         net = QNetwork(net_or_config.hidden, len(net_or_config.actions))
@@ -567,8 +560,6 @@ def dqn_architecture(
     Returns:
         ``(figure, layers)`` with a ``network`` column.
     """
-    from replication.agents import PAPER_ACTIONS
-
     actions = PAPER_ACTIONS if actions is None else actions
     setup()
     fig, axes = plt.subplots(1, len(configs), figsize=(4.6 * len(configs), 4.4), squeeze=False)

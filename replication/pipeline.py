@@ -23,7 +23,9 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from replication import paths
+from replication import parameters, paths
+from replication.paper import settings as paper
+from replication.runs.sweep import LABEL_ENV
 
 #: The notebooks, in the order they run.
 NOTEBOOKS: tuple[str, ...] = (
@@ -38,8 +40,8 @@ NOTEBOOKS: tuple[str, ...] = (
 PAPER_SETTINGS: dict[str, Any] = {
     "scenario": "learnable",
     "seeds": [0, 1, 2, 3, 4],
-    "episodes": 1500,
-    "iterations": 2000,
+    "episodes": paper.EPISODES,
+    "iterations": paper.ITERATIONS,
 }
 #: ``--quick``: the same pipeline in a few minutes (3 seeds, so verdicts can be computed).
 QUICK_SETTINGS: dict[str, Any] = {
@@ -54,7 +56,7 @@ KERNEL = "replication"
 
 def kernel_name() -> str:
     """``replication`` if that kernel is installed, else ``python3`` (this interpreter)."""
-    try:
+    try:  # optional: without jupyter_client, the native kernel
         from jupyter_client.kernelspec import KernelSpecManager
 
         if KERNEL in KernelSpecManager().find_kernel_specs():
@@ -84,10 +86,8 @@ def execute(
         papermill.PapermillExecutionError: a cell failed (the executed copy, with the
             traceback, is still written).
     """
-    import jupytext
+    import jupytext  # optional: only executing notebooks needs these (heavy imports)
     import papermill
-
-    from replication.sweep import LABEL_ENV
 
     src = paths.NOTEBOOKS / f"{name}.py"
     if not src.is_file():
@@ -129,9 +129,7 @@ def run(
     settings: Mapping[str, Any], only: Sequence[str] | None = None, stream: bool = True
 ) -> dict[str, Any]:
     """Runs the notebooks in order; returns the timing log (also ``results/pipeline.json``)."""
-    from replication import sweep
-
-    sweep.check_parameters(
+    parameters.check(
         scenario=settings["scenario"],
         seeds=list(settings["seeds"]),
         episodes=settings["episodes"],

@@ -35,8 +35,11 @@ import mujoco
 import numpy as np
 import pandas as pd
 import rerun as rr
+from rerun.chunk import RrdReader
 
+from replication import env as env_mod
 from replication.rollout import rollout as run_rollout
+from replication.runs import store
 
 #: Geoms drawn in 3D, by MJCF name.
 ROBOT_GEOMS = ("chassis", "left_wheel", "right_wheel")
@@ -290,7 +293,7 @@ class Recording:
         """Logs return, length and epsilon per episode of every run in a tidy sweep table.
 
         Args:
-            table: a table of :func:`replication.sweep.run_sweep` (or ``load_table``).
+            table: a table of :func:`replication.runs.sweep.run_sweep` (or ``load_table``).
             group: config columns that name a curve (seeds become sub-entities).
             root: entity prefix.
             moving_average: also log the authors' moving average of the return over this
@@ -345,24 +348,21 @@ def greedy_rollouts(
 
     Args:
         recording: where to log.
-        specs: :class:`replication.sweep.RunSpec` of finished runs.
+        specs: :class:`replication.runs.spec.RunSpec` of finished runs.
         entity: entity name; default per run configuration (kind, hidden, alpha).
         runs_root: the runs directory (default ``results/runs``).
 
     Returns:
         The rollout tables stacked with ``key``, ``policy`` and ``seed`` columns.
     """
-    from replication import env as env_mod
-    from replication import sweep
-
     frames = []
     for spec in specs:
-        policy = sweep.load_policy(spec, runs_root)
-        e = env_mod.load(spec.scenario_config(), seed=int(spec.seed))
-        cfg = spec.agent_config()
+        policy = store.load_policy(spec, runs_root)
+        e = env_mod.load(spec.scenario, seed=int(spec.seed))
+        cfg = spec.agent
         name = entity or (
             f"{spec.kind}"
-            + (f"_{'x'.join(map(str, cfg.hidden))}_g{cfg.gamma:g}" if spec.kind == "dqn" else "")
+            + (f"_{cfg.hidden_label}_g{cfg.gamma:g}" if spec.kind == "dqn" else "")
             + f"_alpha_{cfg.alpha:g}"
         )
         t = recording.rollout(name, e, policy, seed=int(spec.seed))
@@ -391,8 +391,6 @@ def read_component(
         Columns ``<timeline>`` and ``values`` (a list per row: a multi-series entity has one
         value per series), sorted by the timeline (stable).
     """
-    from rerun.chunk import RrdReader
-
     ent = entity if entity.startswith("/") else "/" + entity
     rows = []
     for chunk in RrdReader(str(path)).stream().filter(content=ent):

@@ -13,13 +13,14 @@ import pytest
 
 from replication import train
 from replication.agents import STANDARD_DQN
+from replication.analysis import measures
 
 
 def full_episode_reached(kind: str, seed: int, **fields) -> bool:
     r = train.train(
         kind, scenario="learnable", episodes=1500, seed=seed, stop_after_full=1, **fields
     )
-    return bool(r.table["truncated"].any())
+    return bool(measures.full_episodes(r.table).any())
 
 
 @pytest.mark.parametrize("alpha", [0.8, 0.7])
@@ -51,10 +52,9 @@ def test_authors_dqn_recipe_does_not_learn():
 def test_qlearning_full_runs_keep_balancing(alpha):
     """Whole 1500-episode runs: the last 100 episodes average over half the cap."""
     means = [
-        train.train("qlearning", "learnable", 1500, seed=s, alpha=alpha)
-        .table["return"]
-        .tail(100)
-        .mean()
+        measures.mean_return_last(
+            train.train("qlearning", "learnable", 1500, seed=s, alpha=alpha).table
+        )[0]
         for s in range(5)
     ]
     assert sorted(means)[2] > 1000, means

@@ -16,7 +16,8 @@ import jupytext
 import pandas as pd
 import pytest
 
-from replication import experiments, paths, pipeline, scenarios
+from replication import paths, pipeline, scenarios
+from replication.paper import experiments, settings
 
 pytestmark = pytest.mark.xdist_group("notebooks")
 
@@ -56,7 +57,10 @@ OUTPUTS = {
     "04_controllers": [
         *_fig("fig8_controllers", seeds=True),
         *_fig("fig8_controllers_upright-com", seeds=True),
-        "data/04_controllers_rollouts.parquet",
+        "data/04_rollouts_learnable.parquet",
+        "data/04_rollouts_paper.parquet",
+        "data/04_rollouts_original-code.parquet",
+        "data/04_rollouts_upright-com.parquet",
         "data/04_controllers_summary.csv",
         "recordings/04_controllers.rrd",
     ],
@@ -113,7 +117,27 @@ def test_notebook_is_thin(name):
             ), f"{name}: definitions belong in the package"
     # The cell after the parameters validates them through the package.
     after = cells[cells.index(tagged[0]) + 1].source
-    assert "sweep.check_parameters(" in after
+    assert "parameters.check(" in after
+
+
+def _defaults(name: str) -> dict:
+    cell = next(c for c in _cells(name) if "parameters" in c.metadata.get("tags", []))
+    return {n.target.id: ast.literal_eval(n.value) for n in ast.parse(cell.source).body}
+
+
+def test_notebook_defaults_are_the_papers_settings():
+    """The parameters cells repeat the settings as literals (papermill needs them): the
+    same values as :mod:`replication.paper.settings`, the one definition."""
+    for name in pipeline.NOTEBOOKS:
+        d = _defaults(name)
+        assert d["episodes"] == settings.EPISODES and d["iterations"] == settings.ITERATIONS
+    q = _defaults("02_qlearning")
+    assert tuple(q["alphas"]) == settings.FIG4_QLEARNING.alphas
+    assert q["gamma"] == settings.FIG4_QLEARNING.gamma
+    d = _defaults("03_dqn")
+    for run, s in (("run1", settings.DQN_RUN1), ("run2", settings.DQN_RUN2)):
+        assert tuple(d[f"{run}_hidden"]) == s.hidden and d[f"{run}_gamma"] == s.gamma
+        assert tuple(d[f"{run}_alphas"]) == s.alphas
 
 
 # --- execution -------------------------------------------------------------------------------
@@ -145,6 +169,10 @@ def test_notebook_executes_and_writes_its_outputs(name, results):
         assert {"PID", "fuzzy P", "LQR (authors)"} <= set(summary["controller"])
         assert any(c.startswith("DQN") for c in summary["controller"])
         assert (summary["iterations"] <= 100).all()
+        # What the report reads: the rollouts of each scenario, with their settings.
+        for sc in ("paper", "original-code", "learnable"):
+            saved = experiments.saved_fig8(sc, TINY["seeds"], TINY["episodes"], 100)
+            assert saved is not None and any(c.startswith("DQN") for c in saved["controller"])
     if name == "05_scenarios":
         table = pd.read_parquet(results / "data/05_scenarios_episodes.parquet")
         variants = experiments.scenario_variants([], True, "learnable")
@@ -153,6 +181,7 @@ def test_notebook_executes_and_writes_its_outputs(name, results):
     if name == "06_report":
         body = (results / "REPORT.md").read_text()
         assert "| Q1 | Fig. 4 |" in body and "episodes = `3`" in body
+        assert "| command_hold |" in body  # the deviation, measured in these runs
         claims = pd.read_csv(results / "data/06_claims.csv")
         assert set(claims["verdict"]) == {"inconclusive"}  # one seed decides nothing
 

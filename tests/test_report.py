@@ -10,8 +10,12 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from replication import experiments, paths, report, scenarios
-from replication.report import Interval, verdict
+from replication import paths, scenarios
+from replication.analysis import measures, stats
+from replication.analysis.stats import Interval, verdict
+from replication.outputs import provenance, report
+from replication.paper import claims as paper_claims
+from replication.paper import discrepancies, experiments, verdicts
 
 CAP = 100  # fixture runs use a 100-iteration cap: the paper's rewards scale by 100/2000
 EPISODES = 1500
@@ -21,19 +25,19 @@ EPISODES = 1500
 @pytest.mark.parametrize(
     "lo, hi, target, n, expected",
     [
-        (100.0, 300.0, report.at_most(400), 5, "reproduced"),  # inside
-        (500.0, math.inf, report.at_most(400), 5, "not reproduced"),  # wholly outside
-        (300.0, 500.0, report.at_most(400), 5, "inconclusive"),  # straddles
-        (400.0, 400.0, report.at_most(400), 5, "reproduced"),  # closed end included
-        (0.0, 0.0, report.greater_than(0.0), 5, "not reproduced"),  # open end excluded
-        (0.0, 5.0, report.greater_than(0.0), 5, "inconclusive"),
-        (0.0, 0.0, report.equal_to(0.0), 3, "reproduced"),
-        (0.0, 0.4, report.equal_to(0.0), 3, "inconclusive"),
-        (100.0, 300.0, report.at_most(400), 2, "inconclusive"),  # too few seeds
-        (math.nan, math.nan, report.at_most(400), 5, "inconclusive"),  # no data
-        (math.inf, math.inf, report.at_most(400), 5, "not reproduced"),  # never, in every seed
-        (80.0, 95.0, report.near(87.5), 3, "reproduced"),
-        (70.0, 95.0, report.near(87.5), 3, "inconclusive"),
+        (100.0, 300.0, stats.at_most(400), 5, "reproduced"),  # inside
+        (500.0, math.inf, stats.at_most(400), 5, "not reproduced"),  # wholly outside
+        (300.0, 500.0, stats.at_most(400), 5, "inconclusive"),  # straddles
+        (400.0, 400.0, stats.at_most(400), 5, "reproduced"),  # closed end included
+        (0.0, 0.0, stats.greater_than(0.0), 5, "not reproduced"),  # open end excluded
+        (0.0, 5.0, stats.greater_than(0.0), 5, "inconclusive"),
+        (0.0, 0.0, stats.equal_to(0.0), 3, "reproduced"),
+        (0.0, 0.4, stats.equal_to(0.0), 3, "inconclusive"),
+        (100.0, 300.0, stats.at_most(400), 2, "inconclusive"),  # too few seeds
+        (math.nan, math.nan, stats.at_most(400), 5, "inconclusive"),  # no data
+        (math.inf, math.inf, stats.at_most(400), 5, "not reproduced"),  # never, in every seed
+        (80.0, 95.0, stats.near(87.5), 3, "reproduced"),
+        (70.0, 95.0, stats.near(87.5), 3, "inconclusive"),
     ],
 )
 def test_verdict_rule(lo, hi, target, n, expected):
@@ -42,30 +46,30 @@ def test_verdict_rule(lo, hi, target, n, expected):
 
 def test_short_runs_with_censored_seeds_decide_nothing():
     # Inside the claim, but a seed has not shown the event and the runs are too short.
-    v, why = verdict(10.0, 20.0, report.at_most(400), 5, short_and_censored=True)
+    v, why = verdict(10.0, 20.0, stats.at_most(400), 5, short_and_censored=True)
     assert v == "inconclusive" and "horizon" in why
 
 
 def test_intervals():
-    assert report.near(1750).describe() == "in [1575, 1925]"
-    assert report.between(50, 60).scaled(CAP / 2000).describe() == "in [2.25, 3.3]"
-    assert report.at_most(400).describe() == "<= 400"
-    assert report.greater_than(0).describe() == "> 0"
-    assert report.equal_to(0).describe() == "= 0"
+    assert stats.near(1750).describe() == "in [1575, 1925]"
+    assert stats.between(50, 60).scaled(CAP / 2000).describe() == "in [2.25, 3.3]"
+    assert stats.at_most(400).describe() == "<= 400"
+    assert stats.greater_than(0).describe() == "> 0"
+    assert stats.equal_to(0).describe() == "= 0"
     assert Interval(1, 2).meets(2, 3) and not Interval(1, 2, hi_closed=False).meets(2, 3)
 
 
 def test_bootstrap_ci():
-    assert report.bootstrap_ci([4.0, 4.0, 4.0]) == (4.0, 4.0, 4.0)
-    assert report.bootstrap_ci([7.0]) == (7.0, 7.0, 7.0)
-    assert all(math.isnan(x) for x in report.bootstrap_ci([]))
-    mean, lo, hi = report.bootstrap_ci([1.0, 2.0, 3.0, 4.0, 5.0])
+    assert stats.bootstrap([4.0, 4.0, 4.0]) == (4.0, 4.0, 4.0)
+    assert stats.bootstrap([7.0]) == (7.0, 7.0, 7.0)
+    assert all(math.isnan(x) for x in stats.bootstrap([]))
+    mean, lo, hi = stats.bootstrap([1.0, 2.0, 3.0, 4.0, 5.0])
     assert mean == 3.0 and 1.0 <= lo < 3.0 < hi <= 5.0
     # The same seed gives the same interval; the interval ends are resampled means.
-    assert report.bootstrap_ci([1.0, 2.0, 3.0, 4.0, 5.0]) == (mean, lo, hi)
+    assert stats.bootstrap([1.0, 2.0, 3.0, 4.0, 5.0]) == (mean, lo, hi)
     assert (lo * 5).is_integer() and (hi * 5).is_integer()
     # A never-seen event (inf) makes the upper end infinite, not NaN.
-    m, lo, hi = report.bootstrap_ci([10.0, 20.0, math.inf])
+    m, lo, hi = stats.bootstrap([10.0, 20.0, math.inf])
     assert m == math.inf and lo >= 10.0 and hi == math.inf
 
 
@@ -182,7 +186,7 @@ EXPECTED = {
 
 
 def test_claims_on_fixture_data(training, rollouts):
-    claims = report.evaluate_claims(training, rollouts, n_boot=2000)
+    claims = verdicts.evaluate_claims(training, rollouts, n_boot=2000)
     got = dict(zip(claims["id"], claims["verdict"], strict=True))
     assert got == EXPECTED
     row = claims.set_index("id")
@@ -198,18 +202,18 @@ def test_claims_on_fixture_data(training, rollouts):
 
 
 def test_every_claim_of_the_reference_is_covered():
-    ids = {c.id for c in report.CLAIMS}
+    ids = {c.id for c in paper_claims.CLAIMS}
     assert ids == set(EXPECTED)
-    assert all(c.measure in report.MEASURES for c in report.CLAIMS)
+    assert all(c.measure in measures.MEASURES for c in paper_claims.CLAIMS)
 
 
 def test_short_runs_and_few_seeds_are_inconclusive(training, rollouts):
     short = training[training["episode"] < 50]  # nobody's first full Q-learning episode yet
-    claims = report.evaluate_claims(short, rollouts, n_boot=500).set_index("id")
+    claims = verdicts.evaluate_claims(short, rollouts, n_boot=500).set_index("id")
     assert claims.loc["Q1", "verdict"] == "inconclusive"
     assert "horizon" in claims.loc["Q1", "reason"]
     assert claims.loc["Q3", "verdict"] == "inconclusive"  # "never" needs the full 1500
-    one = report.evaluate_claims(
+    one = verdicts.evaluate_claims(
         training[training["seed"] == 0], rollouts[rollouts["seed"] == 0], n_boot=500
     )
     assert set(one["verdict"]) == {"inconclusive"}
@@ -218,29 +222,29 @@ def test_short_runs_and_few_seeds_are_inconclusive(training, rollouts):
 
 def test_measures():
     run = _run("qlearning", "", 0.999, 0.7, 0, _from(3, n=10))
-    assert report.first_full_episode(run) == (3.0, False)
-    assert report.first_full_episode(_run("qlearning", "", 0.999, 0.7, 0, _from(None, n=10))) == (
+    assert measures.first_full_episode(run) == (3.0, False)
+    assert measures.first_full_episode(_run("qlearning", "", 0.999, 0.7, 0, _from(None, n=10))) == (
         math.inf,
         True,
     )
-    assert report.ever_full(run) == (1.0, False)
-    assert report.full_fraction_from(run, 5) == (1.0, False)
-    assert report.full_fraction_last(run, 4) == (1.0, False)
-    assert report.full_fraction_last(run, 40) == (0.8, True)
-    assert report.mean_return_first(run, 2) == (5.0, False)
-    assert report.instability(run) == (0.0, False)
+    assert measures.ever_full(run) == (1.0, False)
+    assert measures.full_fraction_from(run, 5) == (1.0, False)
+    assert measures.full_fraction_last(run, 4) == (1.0, False)
+    assert measures.full_fraction_last(run, 40) == (0.8, True)
+    assert measures.mean_return_first(run, 2) == (5.0, False)
+    assert measures.instability(run) == (0.0, False)
     alt = _run("qlearning", "", 0.999, 0.7, 0, _from(1, n=9, alternate=True))
-    assert report.instability(alt) == (0.5, False)
+    assert measures.instability(alt) == (0.5, False)
 
 
 def test_identical_across_finds_parameters_without_effect(training):
     # Fixture: 20x20 alphas differ (88/55/40), 40x40 alphas differ in their first full episode.
-    assert report.identical_across(training, "alpha").empty
+    assert measures.identical_across(training, "alpha").empty
     same = pd.concat(
         [_run("dqn", "8x8", 0.9, a, s, _from(10 + s, n=30)) for a in (0.6, 0.9) for s in (0, 1)],
         ignore_index=True,
     )
-    found = report.identical_across(same, "alpha")
+    found = measures.identical_across(same, "alpha")
     assert len(found) == 1
     assert found.iloc[0]["alpha"] == [0.6, 0.9] and found.iloc[0]["seeds"] == [0, 1]
     assert report.markdown_table(found).splitlines()[-1].endswith("| 0.6, 0.9 | 0, 1 |")
@@ -248,15 +252,15 @@ def test_identical_across_finds_parameters_without_effect(training):
     differs.loc[
         (differs["alpha"] == 0.9) & (differs["seed"] == 1) & (differs["episode"] == 0), "length"
     ] = 3
-    assert report.identical_across(differs, "alpha").empty
+    assert measures.identical_across(differs, "alpha").empty
 
 
 # --- the document ---------------------------------------------------------------------------
 def test_report_markdown(training, rollouts, tmp_path):
-    claims = report.evaluate_claims(training, rollouts, n_boot=500)
+    claims = verdicts.evaluate_claims(training, rollouts, n_boot=500)
     controllers = experiments.rollout_summary(rollouts)
     runs = pd.DataFrame({"wall_time_s": [2.0, 3.0], "iterations": [1000, 4000], "host": ["a", "a"]})
-    prov = report.provenance(
+    prov = provenance.provenance(
         [0, 1, 2], runs, {"notebooks": {"02_qlearning": 12.0}, "total_s": 30.0}
     )
     text = report.build(
@@ -283,7 +287,7 @@ def test_report_markdown(training, rollouts, tmp_path):
     cols = [c.strip() for c in header.strip("|").split("|")]
     for name, sc in scenarios.REGISTRY.items():
         assert cells[cols.index(f"`{name}`")] == sc.pitch_reading
-    assert len(report.DISCREPANCIES) >= 12
+    assert len(discrepancies.DISCREPANCIES) >= 12
     # Provenance: the lock's hash, the machine, the sweep's speed.
     lock_hash = hashlib.sha256(paths.ENVIRONMENT_LOCK.read_bytes()).hexdigest()
     assert f"environment lock sha256: `{lock_hash}`" in body
@@ -292,3 +296,28 @@ def test_report_markdown(training, rollouts, tmp_path):
     assert "pipeline: 02_qlearning 12 s; total 30 s" in body
     assert "[fig4_qlearning.png](figures/fig4_qlearning.png)" in body
     assert "| PID | 3 | 100 | 100 |" in body
+
+
+def test_the_deviations_of_learnable_are_stated_from_the_ablation_runs(training, rollouts):
+    ablation = pd.DataFrame(
+        {
+            "variant": ["learnable", "learnable, command_hold as paper"],
+            "learner": ["Q-learning", "Q-learning"],
+            "seeds": [5, 5],
+            "reached_cap": [5, 0],
+            "first_full_median": [99.0, math.inf],
+        }
+    )
+    dev = discrepancies.deviation_evidence(ablation).iloc[0]
+    assert dev["deviation"] == "command_hold" and dev["`paper`"] == "0.1"
+    assert dev["with it: reached the cap"] == "5/5" and dev["undone: reached the cap"] == "0/5"
+    timing = pd.DataFrame(
+        {"scenario": ["paper"], "control_period": [1], "median": [12.0], "max": [30]}
+        | {"median_in_authors_range": [False]}
+    )
+    claims = verdicts.evaluate_claims(training, rollouts, n_boot=200)
+    body = report.build(claims, ablation=ablation, timing=timing)
+    assert "| command_hold | Q-learning | 0 | 0.1 | 5/5 | 99 | 0/5 | never |" in body
+    assert "28-215" in body and "| paper | 1 | 12 | False |" in body
+    # Without runs, no number is claimed.
+    assert "(no ablation runs given)" in report.build(claims)

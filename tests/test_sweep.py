@@ -1,4 +1,4 @@
-"""The sweep: keys, validation before anything runs, atomic resumable caching, Dask = local."""
+"""Runs: keys, validation before anything runs, atomic resumable caching, Dask = local."""
 
 from __future__ import annotations
 
@@ -12,17 +12,17 @@ import textwrap
 import pandas as pd
 import pytest
 
-from replication import sweep
-from replication.sweep import RunSpec, SweepError
+from replication import env, parameters, rollout, train
+from replication.runs import executors, store, sweep
+from replication.runs.spec import EPISODE_COLUMNS, RunSpec, grid
+from replication.validation import ParameterError, SweepError
 
 # Tiny runs: 5 episodes of at most 50 iterations (milliseconds each for Q-learning).
 TINY = {"scenario": "learnable", "episodes": 5, "iterations": 50}
 
 
 def _specs(alphas=(0.7, 0.8), seeds=(0, 1)) -> list[RunSpec]:
-    return sweep.grid(
-        "qlearning", seeds=list(seeds), vary={"alpha": list(alphas)}, gamma=0.999, **TINY
-    )
+    return grid("qlearning", seeds=list(seeds), vary={"alpha": list(alphas)}, gamma=0.999, **TINY)
 
 
 def _comparable(table: pd.DataFrame) -> pd.DataFrame:
@@ -53,15 +53,15 @@ def test_key_hashes_the_resolved_config():
 
 
 def test_grid_is_the_product_of_vary_and_seeds():
-    specs = sweep.grid(
-        "dqn", seeds=[3, 4], vary={"alpha": [0.65, 0.7, 0.8]}, hidden=(20, 20), **TINY
-    )
+    specs = grid("dqn", seeds=[3, 4], vary={"alpha": [0.65, 0.7, 0.8]}, hidden=(20, 20), **TINY)
     assert len(specs) == 6
     assert [s.seed for s in specs] == [3, 4] * 3
     assert {s.agent_fields["alpha"] for s in specs} == {0.65, 0.7, 0.8}
     assert all(s.agent_fields["hidden"] == (20, 20) for s in specs)
-    assert all(s.scenario_config().max_iterations == 50 for s in specs)
+    assert all(s.scenario.max_iterations == 50 for s in specs)
     assert len({s.key for s in specs}) == 6
+    # Resolved once: the seeds of one combination share its config and scenario objects.
+    assert specs[0].agent is specs[1].agent and specs[0].scenario is specs[5].scenario
 
 
 # --- validation before anything runs -----------------------------------------------------
@@ -69,23 +69,26 @@ def test_grid_is_the_product_of_vary_and_seeds():
     "make, needle",
     [
         (
-            lambda: sweep.grid("qlearning", scenario="nope", seeds=[0], episodes=5),
+            lambda: grid("qlearning", scenario="nope", seeds=[0], episodes=5),
             "unknown scenario 'nope'",
         ),
-        (lambda: sweep.grid("qlearning", seeds=[0], episodes=5, alpha=1.5), "'alpha' is 1.5"),
-        (lambda: sweep.grid("qlearning", seeds=[], episodes=5), "parameter 'seeds' is empty"),
-        (lambda: sweep.grid("qlearning", seeds=[0], episodes=0), "'episodes' is 0"),
-        (lambda: sweep.grid("qlearning", seeds=[-1], episodes=5), "'seed' is -1"),
-        (lambda: sweep.grid("qlearning", seeds=[0], episodes=5, iterations=0), "'iterations' is 0"),
+        (lambda: grid("qlearning", seeds=[0], episodes=5, alpha=1.5), "'alpha' is 1.5"),
+        (lambda: grid("qlearning", seeds=[], episodes=5), "argument 'seeds' is []"),
+        (lambda: grid("qlearning", seeds=[0], episodes=0), "'episodes' is 0"),
+        (lambda: grid("qlearning", seeds=[-1], episodes=5), "'seeds' is [-1]"),
+        (lambda: grid("qlearning", seeds=[True], episodes=5), "'seeds' is [True]"),
+        (lambda: grid("qlearning", seeds=[0], episodes=5, iterations=0), "'iterations' is 0"),
         (
-            lambda: sweep.grid("qlearning", seeds=[0], episodes=5, vary={"alpha": []}),
-            "'alpha' to vary",
+            lambda: grid("qlearning", seeds=[0], episodes=5, vary={"alpha": []}),
+            "varied field 'alpha'",
         ),
-        (lambda: sweep.grid("sarsa", seeds=[0], episodes=5), "unknown agent kind 'sarsa'"),
+        (lambda: grid("sarsa", seeds=[0], episodes=5), "'kind' is 'sarsa'"),
         (
-            lambda: sweep.grid("qlearning", seeds=[0], episodes=5, overrides={"torque": 1}),
+            lambda: grid("qlearning", seeds=[0], episodes=5, overrides={"torque": 1}),
             "'torque'",
         ),
+        (lambda: RunSpec.make("qlearning", "learnable", 5, -1), "'seed' is -1"),
+        (lambda: RunSpec.make("qlearning", "learnable", True, 0), "'episodes' is True"),
     ],
 )
 def test_bad_specs_fail_with_a_clear_error(make, needle):
@@ -94,11 +97,12 @@ def test_bad_specs_fail_with_a_clear_error(make, needle):
     assert needle in str(err.value)
 
 
-def test_run_sweep_validates_every_spec_before_running_any(tmp_path):
+def test_a_bad_spec_cannot_be_made_and_run_sweep_checks_its_list_first(tmp_path):
+    with pytest.raises(SweepError, match="'alpha' is 2.0"):  # resolved, so checked, when made
+        RunSpec.make("qlearning", "learnable", 5, 0, alpha=2.0)
     good = RunSpec.make("qlearning", "learnable", 5, 0, {"max_iterations": 50})
-    bad = RunSpec.make("qlearning", "learnable", 5, 0, alpha=2.0)
-    with pytest.raises(SweepError, match="'alpha' is 2.0"):
-        sweep.run_sweep([good, bad], root=tmp_path / "runs", progress=False)
+    with pytest.raises(SweepError, match="not a RunSpec"):
+        sweep.run_sweep([good, good.to_dict()], root=tmp_path / "runs", progress=False)
     assert not (tmp_path / "runs").exists()  # nothing was created, let alone trained
     with pytest.raises(SweepError, match="no runs"):
         sweep.run_sweep([], root=tmp_path / "runs", progress=False)
@@ -117,12 +121,13 @@ def test_run_sweep_validates_every_spec_before_running_any(tmp_path):
         ({"run1_hidden": [20, 0]}, "parameter 'run1_hidden'"),
         ({"run2_gamma": 1.2}, "parameter 'run2_gamma' is 1.2"),
         ({"include_dqn": 1}, "True or False"),
+        ({"episodes": True}, "parameter 'episodes' is True"),
         ({"frobnicate": 1}, "no check is defined for parameter 'frobnicate'"),
     ],
 )
 def test_check_parameters_names_the_bad_parameter(params, needle):
-    with pytest.raises(SweepError) as err:
-        sweep.check_parameters(**params)
+    with pytest.raises(ParameterError) as err:
+        parameters.check(**params)
     assert needle in str(err.value)
 
 
@@ -140,7 +145,7 @@ def test_check_parameters_accepts_the_notebook_defaults():
         "with_ablations": True,
         "camera_every": 0,
     }
-    assert sweep.check_parameters(**ok) == ok
+    assert parameters.check(**ok) == ok
 
 
 # --- caching, resume, atomicity ------------------------------------------------------------
@@ -173,8 +178,8 @@ def test_rerun_computes_only_missing_or_changed_runs(tmp_path):
 _CRASH_SCRIPT = textwrap.dedent(
     """
     import os, sys
-    from replication import sweep
-    specs = sweep.grid("qlearning", scenario="learnable", seeds=[0, 1], episodes=5, iterations=50,
+    from replication.runs import spec, sweep
+    specs = spec.grid("qlearning", scenario="learnable", seeds=[0, 1], episodes=5, iterations=50,
                        vary={"alpha": [0.7, 0.8]}, gamma=0.999)
     done = []
     def crash(spec, path):
@@ -197,7 +202,7 @@ def test_interrupted_sweep_resumes_without_recomputing(tmp_path):
     assert proc.returncode == 3, proc.stderr
     finished = _dirs(root)
     assert len(finished) == 2  # two complete runs, nothing half-written
-    assert all(sweep.is_complete(root / k) for k in finished)
+    assert all(store.is_complete(root / k) for k in finished)
     assert not [n for n in finished if n.startswith(".tmp-")]
     mtimes = {k: (root / k / "meta.json").stat().st_mtime_ns for k in finished}
 
@@ -218,7 +223,7 @@ def test_a_failed_write_leaves_no_directory(tmp_path, monkeypatch):
         (directory / "spec.json").write_text("{}")
         raise OSError("disk full")
 
-    monkeypatch.setattr(sweep, "_write_files", half_write)
+    monkeypatch.setattr(store, "_write_files", half_write)
     with pytest.raises(OSError, match="disk full"):
         sweep.run_sweep([spec], root=root, workers=1, progress=False)
     assert _dirs(root) == []  # neither the run nor its temporary directory
@@ -237,19 +242,17 @@ def test_stale_temporary_directories_are_removed(tmp_path):
     live.mkdir()
     incomplete = root / "fedcba987654"  # a run directory without meta.json
     incomplete.mkdir()
-    removed = sweep.clean_stale(root)
+    removed = store.clean_stale(root)
     assert sorted(p.name for p in removed) == sorted([stale.name, incomplete.name])
     assert _dirs(root) == [live.name]
 
 
 def test_load_policy_rebuilds_the_greedy_policy(tmp_path):
-    from replication import env, rollout, train
-
     spec = _specs(alphas=(0.8,), seeds=(0,))[0]
     sweep.run_sweep([spec], root=tmp_path, workers=1, progress=False)
-    policy = sweep.load_policy(spec, tmp_path)
-    direct = train.train(spec.agent_config(), scenario=spec.scenario_config(), episodes=5, seed=0)
-    e = env.load(spec.scenario_config(), seed=0)
+    policy = store.load_policy(spec, tmp_path)
+    direct = train.train(spec.agent, scenario=spec.scenario, episodes=5, seed=0)
+    e = env.load(spec.scenario, seed=0)
     a = rollout.rollout(e, policy, seed=1)
     b = rollout.rollout(e, direct.policy(), seed=1)
     assert a["command_m_s"].tolist() == b["command_m_s"].tolist()
@@ -258,7 +261,7 @@ def test_load_policy_rebuilds_the_greedy_policy(tmp_path):
 # --- executors -----------------------------------------------------------------------------
 def test_dask_executor_gives_the_local_table(tmp_path):
     distributed = pytest.importorskip("dask.distributed")
-    specs = _specs(alphas=(0.7, 0.8), seeds=(0,)) + sweep.grid(
+    specs = _specs(alphas=(0.7, 0.8), seeds=(0,)) + grid(
         "dqn",
         seeds=[0],
         hidden=(8, 8),
@@ -287,20 +290,18 @@ def test_dask_executor_gives_the_local_table(tmp_path):
 
 
 def test_executor_choice_follows_dask_scheduler(monkeypatch):
-    monkeypatch.delenv(sweep.DASK_ENV, raising=False)
-    assert sweep._resolve_executor(None, None, None) == "local"
-    monkeypatch.setenv(sweep.DASK_ENV, "tcp://127.0.0.1:8786")
-    assert sweep._resolve_executor(None, None, None) == "dask"
-    assert sweep._resolve_executor("local", None, None) == "local"
+    monkeypatch.delenv(executors.DASK_ENV, raising=False)
+    assert executors.resolve_executor(None, None, None) == "local"
+    monkeypatch.setenv(executors.DASK_ENV, "tcp://127.0.0.1:8786")
+    assert executors.resolve_executor(None, None, None) == "dask"
+    assert executors.resolve_executor("local", None, None) == "local"
     with pytest.raises(SweepError, match="'executor'"):
-        sweep._resolve_executor("slurm", None, None)
+        executors.resolve_executor("slurm", None, None)
 
 
 def test_episode_columns_match_the_training_table():
     """Config columns that share a name with an episode column are prefixed ``agent_``."""
-    from replication import sweep, train
-
-    assert tuple(sweep.EPISODE_COLUMNS) == tuple(train.COLUMNS)
-    spec = sweep.RunSpec.make("dqn", "learnable", 2, 0, loss="huber")
-    cols = spec.columns()
+    assert tuple(EPISODE_COLUMNS) == tuple(train.COLUMNS)
+    spec = RunSpec.make("dqn", "learnable", 2, 0, loss="huber")
+    cols = spec.columns
     assert cols["agent_loss"] == "huber" and "loss" not in cols

@@ -1,114 +1,99 @@
-"""The paper's experiments as sweeps and rollouts, shared by the notebooks and the report.
+"""The paper's experiments as runs and rollouts, shared by the notebooks and the report.
 
-Each figure's runs are defined once here, so a notebook and the report ask for the same
-runs (the same keys) and the second finds them in the cache. The numbers are the
-paper's (Section IV): Fig. 4 Q-learning, alpha 0.7 / 0.65 / 0.8, gamma 0.999; Fig. 6 DQN
-2 x 20, gamma 0.999, alpha 0.65 / 0.7 / 0.8; Fig. 7 DQN 2 x 40, gamma 0.9 (the alphas are
-not named; 0.7, the notebook's, and 0.8); Fig. 8 the classical controllers of the
-authors' earlier paper beside a model-based LQR and the trained DQN.
+Each figure's runs are built here from its :mod:`~replication.paper.settings` record, so a
+notebook and the report ask for the same runs (the same keys) and the second finds them in
+the store. Fig. 8's rollouts (the classical controllers of the authors' earlier paper
+beside a model-based LQR and the trained DQN) are written by notebook 04 to
+:func:`rollouts_path` for each scenario it is given; the report (notebook 06) reads them
+back with :func:`fig8_rollouts` and computes only what is missing.
 """
 
 from __future__ import annotations
 
 import warnings
 from collections.abc import Mapping, Sequence
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pandas as pd
 
-from replication import controllers, scenarios, sweep
+from replication import controllers, parameters, paths, scenarios
 from replication import env as env_mod
 from replication.agents import STANDARD_DQN
+from replication.paper.settings import CLAIMED, FIG8_DQN, Setting
 from replication.rollout import rollout
-from replication.sweep import RunSpec
+from replication.runs import store
+from replication.runs.spec import RunSpec, grid
+from replication.runs.sweep import run_sweep
 
-# --- the paper's settings ---------------------------------------------------------------
-#: Fig. 4: Q-learning learning rates and discount (Section IV-A).
-QLEARNING_ALPHAS: tuple[float, ...] = (0.7, 0.65, 0.8)
-QLEARNING_GAMMA = 0.999
-#: Fig. 6: DQN run 1 (Section IV-B): 2 x 20 ReLU, gamma 0.999, three alphas.
-DQN_RUN1 = {"hidden": (20, 20), "gamma": 0.999, "alphas": (0.65, 0.7, 0.8)}
-#: Fig. 7: DQN run 2: 2 x 40 ReLU, gamma 0.9; "both curves" -- 0.7 (the authors'
-#: notebook) and 0.8.
-DQN_RUN2 = {"hidden": (40, 40), "gamma": 0.9, "alphas": (0.7, 0.8)}
-#: The trained policy shown beside the controllers in Fig. 8: DQN run 2 at alpha 0.7,
-#: the configuration of the authors' notebook log.
-FIG8_DQN = {"hidden": (40, 40), "gamma": 0.9, "alpha": 0.7}
 #: The learners compared across scenarios (notebook 05): the best of each family at the
 #: paper's settings, and the DQN again with the standard options.
 SCENARIO_LEARNERS: dict[str, tuple[str, dict[str, Any]]] = {
     "Q-learning (alpha 0.8, gamma 0.999)": ("qlearning", {"alpha": 0.8, "gamma": 0.999}),
-    "DQN 40x40 (alpha 0.7, gamma 0.9)": ("dqn", dict(FIG8_DQN)),
+    "DQN 40x40 (alpha 0.7, gamma 0.9)": ("dqn", {**FIG8_DQN.fields, "alpha": FIG8_DQN.alphas[0]}),
     # Beyond the paper: the same network with the standard DQN options, to show what the
     # authors' recipe (alpha-blended target, L1 loss, no target network) costs.
-    "DQN 40x40, standard options": ("dqn", {**FIG8_DQN, **STANDARD_DQN}),
-}
-PAPER_EPISODES = 1500
-PAPER_ITERATIONS = 2000
-
-
-# --- training sweeps --------------------------------------------------------------------
-def qlearning_specs(
-    scenario: str,
-    seeds: Sequence[int],
-    episodes: int,
-    iterations: int | None,
-    alphas: Sequence[float] = QLEARNING_ALPHAS,
-    gamma: float = QLEARNING_GAMMA,
-    **fields: Any,
-) -> list[RunSpec]:
-    """Fig. 4: tabular Q-learning for each alpha and seed."""
-    return sweep.grid(
-        "qlearning",
-        scenario=scenario,
-        seeds=seeds,
-        episodes=episodes,
-        iterations=iterations,
-        vary={"alpha": list(alphas)},
-        gamma=gamma,
-        **fields,
-    )
-
-
-def dqn_specs(
-    scenario: str,
-    seeds: Sequence[int],
-    episodes: int,
-    iterations: int | None,
-    alphas: Sequence[float],
-    hidden: Sequence[int],
-    gamma: float,
-    **fields: Any,
-) -> list[RunSpec]:
-    """A DQN architecture and discount for each alpha and seed (Figs. 6 and 7)."""
-    return sweep.grid(
+    "DQN 40x40, standard options": (
         "dqn",
+        {**FIG8_DQN.fields, "alpha": FIG8_DQN.alphas[0], **STANDARD_DQN},
+    ),
+}
+
+
+# --- training runs ----------------------------------------------------------------------
+def specs(
+    setting: Setting,
+    scenario: str,
+    seeds: Sequence[int],
+    episodes: int,
+    iterations: int | None,
+    **fields: Any,
+) -> list[RunSpec]:
+    """A figure's runs: its fixed fields, each of its alphas, each seed."""
+    return grid(
+        setting.kind,
         scenario=scenario,
         seeds=seeds,
         episodes=episodes,
         iterations=iterations,
-        vary={"alpha": list(alphas)},
-        hidden=tuple(int(h) for h in hidden),
-        gamma=gamma,
+        vary={"alpha": list(setting.alphas)},
+        **setting.fields,
         **fields,
     )
 
 
+def paper_specs(
+    scenario: str, seeds: Sequence[int], episodes: int, iterations: int | None
+) -> list[RunSpec]:
+    """Every training run behind the report's claims (Figs. 4, 6, 7)."""
+    return [s for setting in CLAIMED for s in specs(setting, scenario, seeds, episodes, iterations)]
+
+
+def trained_policies(runs: Sequence[RunSpec]) -> dict[int, Any]:
+    """Seed -> greedy policy of each finished run (the runs must be in the store)."""
+    return {int(s.seed): store.load_policy(s) for s in runs}
+
+
+# --- scenarios and the ablation of `learnable` -----------------------------------------------
 def ablations(base: str = "learnable", reference: str = "paper") -> dict[str, dict[str, Any]]:
-    """``base`` as is, then with each of its documented deviations set back in turn.
+    """``base`` as is, then with each field in which it differs from ``reference`` set back.
 
     Returns:
         variant label -> scenario overrides of ``base``: ``{"learnable": {}, "learnable,
-        com_x as paper": {"com_x": 0.0375}, ...}``, one per field of
-        :data:`replication.scenarios.LEARNABLE_DEVIATIONS`.
+        command_hold as paper": {"command_hold": 0.1}}`` for the registered scenarios
+        (one per field of :data:`replication.scenarios.LEARNABLE_DEVIATIONS`).
     """
     ref, start = scenarios.get(reference), scenarios.get(base)
     out: dict[str, dict[str, Any]] = {base: {}}
-    for name in scenarios.LEARNABLE_DEVIATIONS:
-        if getattr(start, name) != getattr(ref, name):
-            out[f"{base}, {name} as {reference}"] = {name: getattr(ref, name)}
+    for name in scenarios.deviations(start, ref):
+        out[ablation_label(base, name, reference)] = {name: getattr(ref, name)}
     return out
+
+
+def ablation_label(base: str, field: str, reference: str = "paper") -> str:
+    """The variant label of ``base`` with ``field`` set back to ``reference``'s value."""
+    return f"{base}, {field} as {reference}"
 
 
 def scenario_variants(
@@ -143,7 +128,7 @@ def scenario_specs(
     out: list[tuple[RunSpec, str, str]] = []
     for variant, (scenario, over) in scenario_variants(names, with_ablations, base).items():
         for learner, (kind, fields) in learners.items():
-            for s in sweep.grid(
+            runs = grid(
                 kind,
                 scenario=scenario,
                 seeds=seeds,
@@ -151,8 +136,8 @@ def scenario_specs(
                 iterations=iterations,
                 overrides=over,
                 **fields,
-            ):
-                out.append((s, learner, variant))
+            )
+            out += [(s, learner, variant) for s in runs]
     return out
 
 
@@ -169,7 +154,7 @@ def run_scenarios(
     triples = scenario_specs(
         names, seeds, episodes, iterations, with_ablations=with_ablations, base=base
     )
-    done = sweep.run_sweep([s for s, _, _ in triples], **sweep_kwargs)
+    done = run_sweep([s for s, _, _ in triples], **sweep_kwargs)
     frames = []
     for spec, learner, variant in triples:  # one run may serve two variants: copy its rows
         t = done[done["key"] == spec.key].reset_index(drop=True)
@@ -181,54 +166,7 @@ def run_scenarios(
     return table
 
 
-def paper_specs(
-    scenario: str, seeds: Sequence[int], episodes: int, iterations: int | None
-) -> list[RunSpec]:
-    """Every training run behind the report's claims (Figs. 4, 6, 7)."""
-    return [
-        *qlearning_specs(scenario, seeds, episodes, iterations),
-        *dqn_specs(
-            scenario,
-            seeds,
-            episodes,
-            iterations,
-            DQN_RUN1["alphas"],
-            DQN_RUN1["hidden"],
-            DQN_RUN1["gamma"],
-        ),
-        *dqn_specs(
-            scenario,
-            seeds,
-            episodes,
-            iterations,
-            DQN_RUN2["alphas"],
-            DQN_RUN2["hidden"],
-            DQN_RUN2["gamma"],
-        ),
-    ]
-
-
-def fig8_dqn_specs(
-    scenario: str, seeds: Sequence[int], episodes: int, iterations: int | None
-) -> list[RunSpec]:
-    """The DQN runs whose greedy policies appear in Fig. 8 (one per seed)."""
-    return dqn_specs(
-        scenario,
-        seeds,
-        episodes,
-        iterations,
-        [FIG8_DQN["alpha"]],
-        FIG8_DQN["hidden"],
-        FIG8_DQN["gamma"],
-    )
-
-
-def trained_policies(specs: Sequence[RunSpec]) -> dict[int, Any]:
-    """Seed -> greedy policy of each finished run (the runs must be in the cache)."""
-    return {int(s.seed): sweep.load_policy(s) for s in specs}
-
-
-# --- controllers ------------------------------------------------------------------------
+# --- controllers (Fig. 8) ---------------------------------------------------------------------
 def controller_policies(e: env_mod.BalanceEnvironment, model_lqr: bool = True) -> list:
     """PID, fuzzy P and LQR with the authors' gains, and the model-based LQR for ``e``."""
     policies = [controllers.PID(), controllers.FuzzyP(), controllers.AuthorsLQR()]
@@ -255,7 +193,7 @@ def controller_rollouts(
         seeds: rollout seeds.
         iterations: the iteration cap (scenario override ``max_iterations``).
         learned: seed -> a trained greedy policy to roll out beside the controllers
-            (e.g. from :func:`replication.sweep.load_policy`).
+            (e.g. from :func:`trained_policies`).
         recording: a :class:`replication.recording.Recording` to log the rollouts to.
         record_seeds: the seeds logged to ``recording`` (default: all).
 
@@ -263,7 +201,7 @@ def controller_rollouts(
         The rollout tables stacked, with ``controller`` and ``seed`` columns first and the
         ``q_values`` column dropped.
     """
-    sweep.check_parameters(scenario=scenario, seeds=list(seeds))
+    parameters.check(scenario=scenario, seeds=list(seeds))
     over = {} if iterations is None else {"max_iterations": int(iterations)}
     e = env_mod.load(scenario, seed=0, **over)
     base = controller_policies(e)
@@ -308,6 +246,68 @@ def rollout_summary(rollouts: pd.DataFrame) -> pd.DataFrame:
     return out
 
 
-def true_pitch_limit(scenario: str | scenarios.Scenario) -> float:
-    """The scenario's pitch limit in true-pitch degrees: :func:`replication.env.true_pitch_limit`."""
-    return env_mod.true_pitch_limit(scenario)
+def rollouts_path(scenario: str) -> Path:
+    """Where notebook 04 writes a scenario's Fig. 8 rollouts: ``data/04_rollouts_<scenario>.parquet``."""
+    return paths.data() / f"04_rollouts_{scenario}.parquet"
+
+
+def _settings(scenario, seeds, episodes, iterations, include_dqn) -> dict[str, Any]:
+    """What a saved rollout table was made with (its ``attrs``; ``episodes`` None: no DQN)."""
+    return {
+        "scenario": scenario,
+        "seeds": [int(s) for s in seeds],
+        "iterations": iterations,
+        "episodes": int(episodes) if include_dqn else None,
+    }
+
+
+def run_fig8(
+    scenario: str,
+    seeds: Sequence[int],
+    episodes: int,
+    iterations: int | None,
+    include_dqn: bool = True,
+    recording=None,
+    record_seeds: Sequence[int] | None = None,
+) -> pd.DataFrame:
+    """Fig. 8's rollouts in ``scenario``, written to :func:`rollouts_path`.
+
+    The controllers, and with ``include_dqn`` the greedy policy of Fig. 8's DQN for each
+    seed (its runs from the store, trained if missing), one episode per seed.
+    """
+    learned = None
+    if include_dqn:
+        runs = specs(FIG8_DQN, scenario, seeds, episodes, iterations)
+        run_sweep(runs)
+        learned = trained_policies(runs)
+    table = controller_rollouts(
+        scenario, seeds, iterations, learned=learned, recording=recording, record_seeds=record_seeds
+    )
+    table.attrs = _settings(scenario, seeds, episodes, iterations, include_dqn)
+    table.to_parquet(rollouts_path(scenario), index=False)
+    return table
+
+
+def saved_fig8(
+    scenario: str,
+    seeds: Sequence[int],
+    episodes: int,
+    iterations: int | None,
+    include_dqn: bool = True,
+) -> pd.DataFrame | None:
+    """The rollouts :func:`run_fig8` wrote for exactly these settings, else None."""
+    path = rollouts_path(scenario)
+    if not path.is_file():
+        return None
+    table = pd.read_parquet(path)
+    wanted = _settings(scenario, seeds, episodes, iterations, include_dqn)
+    return table if table.attrs == wanted else None
+
+
+def fig8_rollouts(
+    scenario: str, seeds: Sequence[int], episodes: int, iterations: int | None
+) -> pd.DataFrame:
+    """Fig. 8's rollouts with the DQN: what notebook 04 wrote, or computed (and written)
+    now if it wrote none for these settings."""
+    saved = saved_fig8(scenario, seeds, episodes, iterations)
+    return saved if saved is not None else run_fig8(scenario, seeds, episodes, iterations)

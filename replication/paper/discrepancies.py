@@ -1,0 +1,210 @@
+"""Every paper-vs-code discrepancy, the choice each scenario makes, and the evidence for
+the deviations of ``learnable`` -- computed from data, so no number in it can go stale.
+
+:data:`DISCREPANCIES` lists each discrepancy of ``shared/reference/original-setup.md`` and
+the field that decides it; :func:`discrepancy_table` reads every scenario's choice from
+:data:`replication.scenarios.REGISTRY` and the agents' defaults from their configs.
+:func:`deviation_evidence` states what each field in which ``learnable`` differs from
+``paper`` does, from the ablation runs of notebook 05; :func:`timing_evidence` puts the
+random-policy episode lengths of :func:`replication.evidence.timing_table` beside the
+authors' log.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import pandas as pd
+
+from replication import controllers, evidence, scenarios
+from replication.agents import DQNConfig, QLearningConfig
+from replication.analysis.display import fmt, summarise
+from replication.paper.experiments import ablation_label
+
+#: Every paper-vs-code discrepancy of ``shared/reference/original-setup.md``, and the field
+#: that decides it (``scenario.<field>``, ``agent.<field>`` or ``<module>.<NAME>``).
+DISCREPANCIES: tuple[dict[str, str], ...] = (
+    {
+        "item": "pitch the agents read",
+        "paper": "pitch angle (true pitch, degrees)",
+        "code": "imu.orientation.y * 180/3.14 (≈ half the pitch)",
+        "field": "scenario.pitch_reading",
+    },
+    {
+        "item": "episode limit",
+        "paper": "±5°",
+        "code": "0.085 * 180/3.14 quat-y 'degrees' (9.75° true)",
+        "field": "scenario.pitch_limit",
+    },
+    {
+        "item": "length of one iteration",
+        "paper": "not stated (ROS service latency)",
+        "code": "≈ 1 physics step (random-policy episode lengths of the log)",
+        "field": "scenario.control_period",
+    },
+    {
+        "item": "command update",
+        "paper": "not stated",
+        "code": "diff-drive plugin updateRate 10 Hz (0.1 s hold)",
+        "field": "scenario.command_hold",
+    },
+    {
+        "item": "chassis centre of mass",
+        "paper": "not stated",
+        "code": "URDF +0.0375 m (box front face)",
+        "field": "scenario.com_x",
+    },
+    {
+        "item": "wheel torque",
+        "paper": "not stated",
+        "code": "wheelTorque 10 N·m",
+        "field": "scenario.torque_limit",
+    },
+    {
+        "item": "initial state",
+        "paper": "reset, wait 1 s",
+        "code": "Gazebo reset (upright); the 1 s wait is not modelled (with the URDF CoM the "
+        "robot leaves ±5° within 0.12 s, so the authors' wait must have been paused)",
+        "field": "scenario.init_tilt",
+    },
+    {
+        "item": "iterations per episode / maximum reward",
+        "paper": "2000 iterations; Q-learning maximum written 200",
+        "code": "2000",
+        "field": "scenario.max_iterations",
+    },
+    {
+        "item": "Q-learning update",
+        "paper": "Q ← Q + α(r + γ max Q′) (Eq. 1, no −Q)",
+        "code": "— (not published)",
+        "field": "agent.update_rule",
+    },
+    {
+        "item": "DQN target",
+        "paper": "Q_pred ← r, or r + γ max Q(s′)",
+        "code": "Q[a] ← Q[a] + α·r, or Q[a] + α(r + γ max Q(s′)); no target network",
+        "field": "agent.target_rule",
+    },
+    {
+        "item": "DQN loss / optimiser",
+        "paper": "'abs' loss",
+        "code": "mean absolute error, Adam lr 0.01",
+        "field": "agent.loss",
+    },
+    {
+        "item": "degrees per radian",
+        "paper": "—",
+        "code": "180/3.1416 in the PID, fuzzy and LQR nodes; 180/3.14 in the DQN notebook",
+        "field": "controllers.CONTROLLER_SCALE",
+    },
+    {
+        "item": "exploration",
+        "paper": "ε-greedy, ε not given",
+        "code": "ε from 1, × 0.999 per random action",
+        "field": "agent.exploration",
+    },
+    {
+        "item": "replay / training",
+        "paper": "random minibatch at the end of every episode",
+        "code": "deque 1000, 1000 random pre-fill steps, one fit of 100 per episode",
+        "field": "agent.memory",
+    },
+    {
+        "item": "action units",
+        "paper": "±10 … ±200 m/s",
+        "code": "cmd_vel.linear.x = v (m/s)",
+        "field": "agent.actions",
+    },
+)
+
+
+#: The modules whose constants a discrepancy can name (``<module>.<NAME>``).
+_MODULES = {"controllers": controllers}
+
+
+def _agent_default(name: str) -> str:
+    values = []
+    for label, cfg in (("Q-learning", QLearningConfig()), ("DQN", DQNConfig())):
+        if hasattr(cfg, name):
+            v = getattr(cfg, name)
+            if dataclasses.is_dataclass(v):
+                v = getattr(v, "schedule", v)
+            values.append(f"{label}: {summarise(v) if isinstance(v, tuple) else fmt(v)}")
+    return "; ".join(values) or "—"
+
+
+def discrepancy_table() -> pd.DataFrame:
+    """Each discrepancy, what decides it, and the choice of every registered scenario.
+
+    Scenario fields are read from :data:`replication.scenarios.REGISTRY` (one column per
+    scenario); agent fields do not depend on the scenario and show the agents' default
+    configs (column ``default in code``), which every sweep uses unless a field is given;
+    other fields (``module.NAME``) show that constant of ``replication.<module>``.
+    """
+    rows = []
+    for d in DISCREPANCIES:
+        where, name = d["field"].split(".", 1)
+        row = {
+            "item": d["item"],
+            "paper says": d["paper"],
+            "code says": d["code"],
+            "decided by": d["field"],
+        }
+        for sc_name, sc in scenarios.REGISTRY.items():
+            row[f"`{sc_name}`"] = fmt(getattr(sc, name)) if where == "scenario" else "·"
+        if where == "agent":
+            row["default in code"] = _agent_default(name)
+        elif where == "scenario":
+            row["default in code"] = "·"
+        else:
+            row["default in code"] = f"{where}.{name} = {fmt(getattr(_MODULES[where], name))}"
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def deviation_evidence(
+    ablation: pd.DataFrame | None, base: str = "learnable", reference: str = "paper"
+) -> pd.DataFrame:
+    """Per field in which ``base`` differs from ``reference``, and per learner: how the
+    runs fare with the deviation (``base``) and with it undone (the ablation variant).
+
+    Args:
+        ablation: :func:`replication.analysis.measures.run_summary` of the ablation's
+            runs (``variant`` and ``learner`` columns; notebook 05's, or 06's own).
+
+    Returns:
+        One row per (field, learner): the two values of the field, and for each variant the
+        seeds that reached the cap, of how many, and the median first full episode.
+    """
+    start, ref = scenarios.get(base), scenarios.get(reference)
+    rows = []
+    have = ablation is not None and len(ablation) and "variant" in ablation
+    for field in scenarios.deviations(start, ref):
+        undone = ablation_label(base, field, reference)
+        for learner in dict.fromkeys(ablation["learner"]) if have else []:
+            row = {
+                "deviation": field,
+                "learner": learner,
+                f"`{base}`": fmt(getattr(start, field)),
+                f"`{reference}`": fmt(getattr(ref, field)),
+            }
+            for name, variant in (("with it", base), ("undone", undone)):
+                sel = ablation[(ablation["variant"] == variant) & (ablation["learner"] == learner)]
+                row[f"{name}: reached the cap"] = (
+                    f"{int(sel['reached_cap'].sum())}/{int(sel['seeds'].sum())}"
+                    if len(sel)
+                    else "—"
+                )
+                row[f"{name}: first full (median)"] = (
+                    sel["first_full_median"].iloc[0] if len(sel) else float("nan")
+                )
+            rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def timing_evidence(timing: pd.DataFrame) -> pd.DataFrame:
+    """:func:`replication.evidence.timing_table` as the report shows it, beside the
+    lengths of the random early episodes of the authors' DQN log."""
+    lo, hi = evidence.AUTHORS_RANDOM_EPISODES
+    shown = timing.rename(columns={"median_in_authors_range": f"median in the authors' {lo}-{hi}"})
+    return shown.drop(columns=["max"], errors="ignore")

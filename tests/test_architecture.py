@@ -1,0 +1,86 @@
+"""The house as drawn in the README: layers whose imports run one way, imports at the top."""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import pytest
+
+PACKAGE = Path(__file__).resolve().parent.parent / "replication"
+
+#: The README's layers, in order; a module may import only from its own layer or above.
+LAYERS: tuple[tuple[str, ...], ...] = (
+    ("paths", "validation"),
+    (
+        "model",
+        "scenarios",
+        "env",
+        "agents",
+        "train",
+        "controllers",
+        "rollout",
+        "evidence",
+        "gym_env",
+    ),
+    ("runs",),
+    ("analysis",),
+    ("paper", "parameters"),
+    ("outputs", "figures", "recording", "pipeline", "__init__"),
+)
+#: Function-local imports allowed: optional or heavy dependencies only.
+LOCAL_IMPORTS = {
+    "__init__": {"gymnasium"},
+    "pipeline": {"jupytext", "papermill", "jupyter_client.kernelspec"},
+    "runs.executors": {"dask.distributed"},
+}
+
+
+def _modules() -> dict[str, ast.Module]:
+    out = {}
+    for p in sorted(PACKAGE.rglob("*.py")):
+        rel = p.relative_to(PACKAGE).with_suffix("")
+        name = ".".join(rel.parts[:-1] if rel.name == "__init__" and rel.parts[:-1] else rel.parts)
+        out[name] = ast.parse(p.read_text())
+    return out
+
+
+def _layer(module: str) -> int:
+    top = module.split(".")[0]
+    return next(i for i, names in enumerate(LAYERS) if top in names)
+
+
+def _package_imports(tree: ast.Module) -> set[str]:
+    out = set()
+    for node in ast.walk(tree):
+        if (
+            isinstance(node, ast.ImportFrom)
+            and node.module
+            and node.module.startswith("replication")
+        ):
+            if node.module == "replication":
+                out |= {a.name for a in node.names}
+            else:
+                out.add(node.module.removeprefix("replication."))
+    return out
+
+
+@pytest.mark.parametrize("module", sorted(_modules()))
+def test_imports_run_one_way(module):
+    tree = _modules()[module]
+    for imported in _package_imports(tree):
+        assert _layer(imported) <= _layer(module), f"{module} imports {imported}, a layer below"
+
+
+@pytest.mark.parametrize("module", sorted(_modules()))
+def test_imports_are_at_the_top(module):
+    tree = _modules()[module]
+    local = set()
+    for fn in ast.walk(tree):
+        if isinstance(fn, (ast.FunctionDef, ast.AsyncFunctionDef)):
+            for node in ast.walk(fn):
+                if isinstance(node, ast.Import):
+                    local |= {a.name for a in node.names}
+                elif isinstance(node, ast.ImportFrom):
+                    local.add(node.module)
+    assert local <= LOCAL_IMPORTS.get(module, set()), f"{module}: function-local {local}"
