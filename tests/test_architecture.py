@@ -11,7 +11,7 @@ PACKAGE = Path(__file__).resolve().parent.parent / "replication"
 
 #: The README's layers, in order; a module may import only from its own layer or above.
 LAYERS: tuple[tuple[str, ...], ...] = (
-    ("paths", "validation"),
+    ("paths", "validation", "authors"),
     (
         "model",
         "scenarios",
@@ -22,6 +22,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
         "rollout",
         "evidence",
         "gym_env",
+        "crosscheck",
     ),
     ("runs",),
     ("analysis",),
