@@ -21,7 +21,7 @@
 # `episodes` is accepted (and checked) only so every notebook takes the same parameters.
 
 # %% tags=["parameters"]
-scenario: str = "learnable"  # registered scenario: paper, original-code, learnable, upright-com
+scenario: str = "gazebo"  # registered scenario: gazebo (the authors' world), paper, original-code, learnable, upright-com
 seeds: list = [0, 1, 2, 3, 4]  # the first seed draws the rendered initial tilt
 episodes: int = 1500  # unused here; the pipeline passes the same parameters to every notebook
 iterations: int = 2000  # iteration cap (scenario override max_iterations)

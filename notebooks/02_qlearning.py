@@ -16,11 +16,12 @@
 #
 # Algorithm 1 of the paper: pitch in 20 bins over ±10°, the 10 wheel velocities, penalty
 # −100, for three learning rates α and γ = 0.999. Each (α, seed) is one cached run of the
-# sweep; the figure is drawn from the tidy per-episode table, the mean over seeds with a 95 %
-# bootstrap interval and every seed's curve faint.
+# sweep; the figure is drawn from the tidy per-episode table. The paper writes Q-learning's
+# maximum accumulated reward as 200, not the 2000 of its iteration cap, so the same runs
+# are made again capped at `written_maximum` iterations.
 
 # %% tags=["parameters"]
-scenario: str = "learnable"  # registered scenario: paper, original-code, learnable, upright-com
+scenario: str = "gazebo"  # registered scenario: gazebo (the authors' world), paper, original-code, learnable, upright-com
 seeds: list = [0, 1, 2, 3, 4]  # one training run per seed and alpha
 episodes: int = 1500  # training episodes per run (paper: 1500)
 iterations: int = 2000  # iteration cap per episode -> scenario max_iterations (paper: 2000)
@@ -28,6 +29,7 @@ alphas: list = [0.7, 0.65, 0.8]  # learning rates of Fig. 4 (paper: 0.7, 0.65, 0
 gamma: float = 0.999  # discount (paper: 0.999)
 moving_average: int = 100  # the authors' smoothing window for the second panel (0: off)
 recorded_count: int = 2  # seeds per alpha whose greedy rollout goes into the Rerun recording
+written_maximum_iterations: int = 200  # the maximum the paper writes for Q-learning (tex line 74)
 
 # %%
 from replication import figures, parameters, paths, recording
@@ -44,6 +46,7 @@ parameters.check(
     gamma=gamma,
     moving_average=moving_average,
     recorded_count=recorded_count,
+    written_maximum_iterations=written_maximum_iterations,
 )
 setting = settings.FIG4_QLEARNING.but(alphas=tuple(alphas), gamma=gamma)
 
@@ -65,6 +68,20 @@ for suffix, window in (("", None), ("_moving_average", moving_average or None)):
         table, hue="alpha", title=setting.caption, cap=iterations, moving_average=window
     )
     figures.show(fig, setting.stem + suffix, summary, per_seed)
+
+# %% [markdown]
+# ## Fig. 4 again, with every episode capped at the written maximum (200 iterations)
+
+# %%
+capped = sweep.run_sweep(
+    experiments.specs(setting, scenario, seeds, episodes, written_maximum_iterations)
+)
+capped.to_parquet(paths.data() / "02_qlearning_capped_episodes.parquet", index=False)
+fig, summary, per_seed = figures.rewards_vs_episodes(
+    capped, hue="alpha", title=setting.caption, cap=written_maximum_iterations
+)
+figures.show(fig, f"{setting.stem}_cap{written_maximum_iterations}", summary, per_seed)
+measures.run_summary(capped)
 
 # %% [markdown]
 # ## Rerun recording: greedy rollouts of the trained tables, and the learning curves

@@ -22,7 +22,7 @@
 # these configs build.
 
 # %% tags=["parameters"]
-scenario: str = "learnable"  # registered scenario: paper, original-code, learnable, upright-com
+scenario: str = "gazebo"  # registered scenario: gazebo (the authors' world), paper, original-code, learnable, upright-com
 seeds: list = [0, 1, 2, 3, 4]  # one training run per seed and alpha
 episodes: int = 1500  # training episodes per run (paper: 1500)
 iterations: int = 2000  # iteration cap per episode -> scenario max_iterations (paper: 2000)

@@ -18,14 +18,16 @@
 # gains and laws (`replication.controllers`), beside an LQR designed on the MuJoCo model
 # itself and the greedy policy of the DQN of run 2 (2 × 40, γ 0.9, α 0.7). One episode per
 # controller and seed; the seed draws the initial tilt. The DQN runs come from the sweep
-# cache (trained here if missing).
+# cache (trained here if missing). In `gazebo` the controllers run as the authors' nodes
+# did, one command per IMU message (one physics step) with physics never paused
+# (`experiments.CONTROLLER_OVERRIDES`); the DQN runs as it was trained.
 #
 # Writes, per scenario rolled out, `data/04_rollouts_<scenario>.parquet` (the stacked
 # rollouts, with the settings they were made with): for `scenario`, for `compare_scenario`
-# (controllers only) and for each of `report_scenarios`, which the report (06) reads.
+# (controllers only) and for each of `report_scenarios`, which the report (07) reads.
 
 # %% tags=["parameters"]
-scenario: str = "learnable"  # registered scenario: paper, original-code, learnable, upright-com
+scenario: str = "gazebo"  # registered scenario: gazebo (the authors' world), paper, original-code, learnable, upright-com
 seeds: list = [0, 1, 2, 3, 4]  # one rollout per controller and seed (and one DQN run per seed)
 episodes: int = 1500  # training episodes of the DQN shown beside the controllers (paper: 1500)
 iterations: int = 2000  # iteration cap per episode -> scenario max_iterations (paper: 2000)
@@ -33,7 +35,7 @@ include_dqn: bool = True  # roll out the trained DQN greedy policy too
 recorded_count: int = 2  # seeds whose rollouts go into the Rerun recording
 camera_every: int = 250  # a camera frame every this many iterations in the recording (0: none)
 compare_scenario: str = "upright-com"  # the controllers again where upright is an equilibrium
-report_scenarios: list = ["paper", "original-code", "learnable"]  # rolled out for the report (06)
+report_scenarios: list = ["paper", "original-code", "learnable"]  # rolled out for the report (07)
 
 # %%
 from replication import env, figures, parameters, paths, recording

@@ -12,21 +12,23 @@
 # ---
 
 # %% [markdown]
-# # 05 · The same learners under every scenario, and the ablation of `learnable`
+# # 05 · The same learners under every scenario, and the ablations of `gazebo` and `learnable`
 #
-# `paper` is the paper's text and the URDF as written, `original-code` what the authors'
-# code did (quaternion-y pitch and its limit), `learnable` the smallest set of documented
-# deviations under which the learners balance. The ablation starts from `scenario` (default
-# `learnable`) and sets each of its deviations (`scenarios.LEARNABLE_DEVIATIONS`) back to
-# the paper's value in turn, so each deviation's effect is measured on its own.
+# `gazebo` is the world the authors' experiments ran in, rebuilt from their code; `paper`
+# the paper's text and the URDF as written, with free dynamics; `original-code` an
+# ablation (the authors' reading, free dynamics, no hold); `learnable` the smallest set of
+# documented deviations from `paper` under which the learners balance. Each ablation starts
+# from one of `ablation_bases` and sets each of its mechanisms (`scenarios.ABLATIONS`)
+# back to the paper's value in turn, so each one's effect is measured on its own: for
+# `gazebo`, which mechanism makes the paper's results possible.
 
 # %% tags=["parameters"]
-scenario: str = "learnable"  # the scenario the ablation starts from
+scenario: str = "gazebo"  # the headline scenario (the pipeline passes it; every scenario is run)
 seeds: list = [0, 1, 2, 3, 4]  # one training run per seed, learner and variant
 episodes: int = 1500  # training episodes per run (paper: 1500)
 iterations: int = 2000  # iteration cap per episode -> scenario max_iterations (paper: 2000)
 compared_scenarios: list = []  # registered scenarios to compare (empty: all of them)
-with_ablations: bool = True  # add the one-deviation-off variants of `scenario`
+ablation_bases: list = ["gazebo", "learnable"]  # scenarios whose mechanisms are undone in turn
 moving_average: int = 100  # the authors' smoothing window (0: off)
 
 # %%
@@ -40,17 +42,17 @@ parameters.check(
     episodes=episodes,
     iterations=iterations,
     compared_scenarios=compared_scenarios,
-    with_ablations=with_ablations,
+    ablation_bases=ablation_bases,
     moving_average=moving_average,
 )
-scenarios.LEARNABLE_DEVIATIONS
+{base: scenarios.ABLATIONS[base] for base in ablation_bases}
 
 # %% [markdown]
 # ## Compute: every learner under every variant (cached)
 
 # %%
 table = experiments.run_scenarios(
-    compared_scenarios, seeds, episodes, iterations, with_ablations=with_ablations, base=scenario
+    compared_scenarios, seeds, episodes, iterations, bases=ablation_bases
 )
 table.to_parquet(paths.data() / "05_scenarios_episodes.parquet", index=False)
 summary = measures.run_summary(table)
@@ -58,14 +60,22 @@ summary.to_csv(paths.data() / "05_scenarios_summary.csv", index=False)
 summary
 
 # %% [markdown]
-# ## Rewards vs episodes, per learner (rows) and scenario variant (columns)
+# ## Rewards vs episodes, per learner (rows) and variant (columns): the registered scenarios, then each ablation
 
 # %%
-for suffix, window in (("", None), ("_moving_average", moving_average or None)):
-    fig, curves, per_seed = figures.rewards_grid(
-        table, row="learner", col="variant", moving_average=window
-    )
-    figures.show(fig, "fig_scenarios" + suffix, curves, per_seed)
+groups = {"fig_scenarios": [v for v in dict.fromkeys(table["variant"]) if v in scenarios.names()]}
+groups.update(
+    {f"fig_ablation_{base}": list(experiments.ablations(base)) for base in ablation_bases}
+)
+for stem, variants in groups.items():
+    for suffix, window in (("", None), ("_moving_average", moving_average or None)):
+        fig, curves, per_seed = figures.rewards_grid(
+            table[table["variant"].isin(variants)],
+            row="learner",
+            col="variant",
+            moving_average=window,
+        )
+        figures.show(fig, stem + suffix, curves, per_seed)
 
 # %% [markdown]
 # ## Rerun recording of the learning curves

@@ -12,8 +12,8 @@ The authors' printed output (:mod:`replication.authors`) carries the fingerprint
 world they ran in: whole-step quanta in the pre-fill trace, direction changes only at the
 plugin's 10 Hz updates, a bounded random walk, zero-reward episodes after failures.
 :func:`prefill_fingerprints` and :func:`log_fingerprints` measure them on any trace or
-log, :func:`fingerprint_values` on a scenario's simulated output, and :func:`match_table`
-puts them beside the authors' values with the rule of :data:`MATCH_TOLERANCE`::
+log and :func:`simulate_prefill` gives a scenario's counterpart of the pre-fill;
+:mod:`replication.paper.match` puts a scenario's values beside the authors'::
 
     >>> evidence.authors_fingerprints()["quantum"]   # 4.34e-4 per physics step
 """
@@ -21,7 +21,6 @@ puts them beside the authors' values with the rule of :data:`MATCH_TOLERANCE`::
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
 
 import numpy as np
 import pandas as pd
@@ -29,7 +28,6 @@ import pandas as pd
 from replication import authors, scenarios
 from replication import env as env_mod
 from replication.env import PAPER_ACTIONS
-from replication.report import bootstrap_ci
 
 #: The random early episodes of the authors' DQN log (``SelfBalanceDeepRLQ.ipynb``).
 AUTHORS_RANDOM_EPISODES = (28, 215)
@@ -270,103 +268,3 @@ def simulate_prefill(
         e.advance(PAPER_ACTIONS[a])
         out[i] = e.physics.orientation()[2]
     return out
-
-
-#: Each fingerprint: (source, label, unit). Source ``prefill`` is measured on a pre-fill
-#: trace, ``log`` on the episode table of the authors' DQN configuration.
-FINGERPRINTS: dict[str, tuple[str, str]] = {
-    "quantum": ("prefill", "per-step change of quaternion y"),
-    "quantised": ("prefill", "share of transitions that are whole numbers of steps"),
-    "mean_steps": ("prefill", "physics steps per iteration, mean"),
-    "steps_1": ("prefill", "share of iterations of 1 physics step"),
-    "steps_2": ("prefill", "share of iterations of 2 physics steps"),
-    "reversal_spacing": ("prefill", "physics steps between reversals, median"),
-    "reversals_per_1000": ("prefill", "reversals of direction per 1000 iterations"),
-    "pitch_range_deg": ("prefill", "true pitch range of the 1000-iteration walk, deg"),
-    "zero_share_first50": ("log", "share of zero-reward episodes in the first 50"),
-    "early_median_length": ("log", "median length of the first 12 non-zero episodes"),
-    "first_full_real": ("log", "first full episode, counted in non-zero episodes"),
-    "full_share_from_45": ("log", "share of full episodes from episode 45 on"),
-    "full_share_last100": ("log", "share of full episodes in the last 100"),
-}
-#: The stated rule: a scenario *matches* a fingerprint if the authors' value lies within
-#: the range of the scenario's per-seed values widened by this share of the authors'
-#: value on each side (the authors ran one seed: is it a plausible draw from the
-#: scenario?); *differs* otherwise; *inconclusive* with fewer than :data:`MATCH_MIN_SEEDS`.
-MATCH_TOLERANCE = 0.15
-MATCH_MIN_SEEDS = 3
-
-
-def match_verdict(authors_value: float, values, tolerance: float = MATCH_TOLERANCE) -> str:
-    """:data:`MATCH_TOLERANCE`'s rule for one fingerprint of one scenario."""
-    v = np.asarray([x for x in values if not math.isnan(x)], dtype=float)
-    if len(v) < MATCH_MIN_SEEDS or math.isnan(authors_value):
-        return "inconclusive"
-    lo, hi = float(v.min()), float(v.max())
-    if math.isinf(authors_value):
-        return "matches" if (lo <= authors_value <= hi) else "differs"
-    slack = tolerance * abs(authors_value)
-    return "matches" if lo - slack <= authors_value <= hi + slack else "differs"
-
-
-def fingerprint_values(
-    scenario: str, seeds: Sequence[int], dqn_lengths: Mapping[int, np.ndarray] | None = None
-) -> pd.DataFrame:
-    """Per seed, every fingerprint of a scenario: its simulated pre-fill, and (when given)
-    the episode lengths of its runs of the authors' DQN configuration.
-
-    Args:
-        scenario: a registered scenario.
-        seeds: the pre-fill seeds (and the keys of ``dqn_lengths``).
-        dqn_lengths: seed -> the lengths of each episode of that seed's run (a zero-reward
-            episode has length 1); None: the log fingerprints are left NaN.
-
-    Returns:
-        One row per seed: ``scenario``, ``seed`` and one column per :data:`FINGERPRINTS`.
-    """
-    cap = scenarios.get(scenario).max_iterations
-    rows = []
-    for seed in seeds:
-        row = {"scenario": scenario, "seed": int(seed)}
-        row.update(prefill_fingerprints(simulate_prefill(scenario, int(seed))))
-        if dqn_lengths is not None and seed in dqn_lengths:
-            row.update(log_fingerprints(dqn_lengths[seed], cap=cap))
-        rows.append(row)
-    return pd.DataFrame(rows).reindex(columns=["scenario", "seed", *FINGERPRINTS])
-
-
-def match_table(values: pd.DataFrame) -> pd.DataFrame:
-    """The match to the authors' output: one row per fingerprint and scenario.
-
-    Args:
-        values: :func:`fingerprint_values` rows of one or more scenarios.
-
-    Returns:
-        Columns ``fingerprint``, ``what``, ``source``, ``authors``, ``scenario``,
-        ``mean``, ``ci_lo``, ``ci_hi`` (95 % bootstrap of the mean over seeds), ``min``,
-        ``max``, ``seeds`` and ``verdict`` (:func:`match_verdict`).
-    """
-    ours = authors_fingerprints()
-    rows = []
-    for name, (source, what) in FINGERPRINTS.items():
-        for scenario, g in values.groupby("scenario", sort=False):
-            v = g[name].to_numpy(dtype=float)
-            v = v[~np.isnan(v)]
-            mean, lo, hi = bootstrap_ci(v.tolist())
-            rows.append(
-                {
-                    "fingerprint": name,
-                    "what": what,
-                    "source": source,
-                    "authors": ours[name],
-                    "scenario": scenario,
-                    "mean": mean,
-                    "ci_lo": lo,
-                    "ci_hi": hi,
-                    "min": float(v.min()) if len(v) else math.nan,
-                    "max": float(v.max()) if len(v) else math.nan,
-                    "seeds": int(len(v)),
-                    "verdict": match_verdict(ours[name], v),
-                }
-            )
-    return pd.DataFrame(rows)

@@ -660,3 +660,84 @@ def pitch_response(
     fig.suptitle(title)
     fig.tight_layout()
     return fig, data.reset_index(drop=True)
+
+
+# ======================================================================================
+# The authors' world: their printed output beside a scenario's
+# ======================================================================================
+def prefill_traces(traces: Mapping[str, np.ndarray]) -> tuple[plt.Figure, pd.DataFrame]:
+    """The 1000-iteration random walk without reset: the authors' and each scenario's.
+
+    Top: the true pitch (from quaternion y) against the iteration. Bottom: each
+    transition's change of quaternion y (the whole-step quanta show as bands).
+
+    Args:
+        traces: label -> quaternion-y readings (before the first transition, then after
+            each), the authors' first.
+    """
+    setup()
+    labels = list(traces)
+    palette = dict(zip(labels, sns.color_palette("deep", len(labels)), strict=True))
+    fig, (top, bottom) = plt.subplots(2, 1, figsize=(7.2, 5.4), sharex=True)
+    rows = []
+    for label in labels:
+        qy = np.asarray(traces[label], dtype=float)
+        deg = np.degrees(2.0 * np.arcsin(np.clip(qy, -1.0, 1.0)))
+        it = np.arange(len(qy))
+        top.plot(it, deg, color=palette[label], lw=1.0, label=label)
+        change = np.diff(qy)
+        bottom.plot(it[1:], change, ".", color=palette[label], ms=1.6, alpha=0.7)
+        rows.append(
+            pd.DataFrame(
+                {
+                    "trace": label,
+                    "iteration": it,
+                    "qy": qy,
+                    "pitch_deg": deg,
+                    "change": np.r_[np.nan, change],
+                }
+            )
+        )
+    top.set_ylabel("True pitch (°)")
+    top.set_title("A 1000-iteration random walk without reset (the notebook's pre-fill)")
+    top.legend(fontsize=7, frameon=True)
+    bottom.set_ylabel("Change of quaternion y\nper iteration")
+    bottom.set_xlabel("Iteration")
+    fig.tight_layout()
+    return fig, pd.concat(rows, ignore_index=True)
+
+
+def episode_logs(
+    logs: Mapping[str, np.ndarray], episodes: int = 120, cap: int = 2000
+) -> tuple[plt.Figure, pd.DataFrame]:
+    """The first episodes of DQN training logs: the authors' and each seed's of a scenario.
+
+    One row of panels per log: each episode's length as a bar (zero-reward episodes, one
+    iteration long, marked below the axis), the cap dashed.
+
+    Args:
+        logs: label -> episode lengths in order (a zero-reward episode has length 1).
+        episodes: how many first episodes to draw.
+        cap: the iteration cap.
+    """
+    setup()
+    labels = list(logs)
+    fig, axes = plt.subplots(
+        len(labels), 1, figsize=(7.2, 1.15 * len(labels) + 0.8), sharex=True, squeeze=False
+    )
+    rows = []
+    for ax, label in zip(axes[:, 0], labels, strict=True):
+        n = np.asarray(logs[label], dtype=float)[:episodes]
+        ep = np.arange(len(n))
+        zero = n <= 1
+        ax.bar(ep[~zero], n[~zero], width=0.9, color="#4c72b0")
+        ax.plot(ep[zero], np.full(zero.sum(), -0.08 * cap), "|", color="#c44e52", ms=5)
+        ax.axhline(cap, color="0.35", ls="--", lw=0.7)
+        ax.set_ylim(-0.15 * cap, 1.08 * cap)
+        ax.set_ylabel(label, fontsize=7, rotation=0, ha="right", va="center")
+        ax.set_yticks([0, cap])
+        rows.append(pd.DataFrame({"log": label, "episode": ep, "length": n, "zero": zero}))
+    axes[-1, 0].set_xlabel("Episode (red ticks: zero-reward episodes)")
+    fig.suptitle("Episode lengths of the authors' DQN configuration (2×40 ReLU, γ 0.9, α 0.7)")
+    fig.tight_layout()
+    return fig, pd.concat(rows, ignore_index=True)

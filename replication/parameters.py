@@ -46,7 +46,7 @@ RULES: dict[str, Bound] = {
     "every": _SWITCH,  # camera_every
     "count": _SWITCH,  # recorded_count, min_seed_count
     "dqn": Boolean(),  # include_dqn
-    "ablations": Boolean(),  # with_ablations
+    "bases": ListOf(Choice(tuple(scenarios.ABLATIONS)), min_len=0),  # ablation_bases
     "alpha": ALPHA,
     "alphas": ListOf(ALPHA),
     "gamma": GAMMA,

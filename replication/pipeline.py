@@ -34,18 +34,19 @@ NOTEBOOKS: tuple[str, ...] = (
     "03_dqn",
     "04_controllers",
     "05_scenarios",
-    "06_report",
+    "06_authors_world",
+    "07_report",
 )
 #: The paper's settings (Section IV: 1500 episodes of at most 2000 iterations), 5 seeds.
 PAPER_SETTINGS: dict[str, Any] = {
-    "scenario": "learnable",
+    "scenario": "gazebo",
     "seeds": [0, 1, 2, 3, 4],
     "episodes": paper.EPISODES,
     "iterations": paper.ITERATIONS,
 }
 #: ``--quick``: the same pipeline in a few minutes (3 seeds, so verdicts can be computed).
 QUICK_SETTINGS: dict[str, Any] = {
-    "scenario": "learnable",
+    "scenario": "gazebo",
     "seeds": [0, 1, 2],
     "episodes": 100,
     "iterations": 300,

@@ -15,6 +15,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     (
         "model",
         "scenarios",
+        "gazebo",
         "env",
         "agents",
         "train",

@@ -85,14 +85,6 @@ def test_authors_fingerprints_are_the_reference_figures():
     assert fp["zero_share_first50"] == pytest.approx(0.38)
 
 
-def test_match_rule_by_hand():
-    assert evidence.match_verdict(10.0, [8.0, 9.0, 9.5]) == "matches"  # 10 <= 9.5 + 1.5
-    assert evidence.match_verdict(12.0, [8.0, 9.0, 9.5]) == "differs"
-    assert evidence.match_verdict(10.0, [8.0, 9.0]) == "inconclusive"  # 2 seeds
-    assert evidence.match_verdict(math.inf, [5.0, math.inf, 7.0]) == "matches"
-    assert evidence.match_verdict(17.0, [math.inf] * 3) == "differs"
-
-
 def test_a_scenarios_prefill_fingerprints_are_reproducible_and_tell_worlds_apart():
     gz = evidence.prefill_fingerprints(evidence.simulate_prefill("gazebo", seed=0))
     assert gz == evidence.prefill_fingerprints(evidence.simulate_prefill("gazebo", seed=0))

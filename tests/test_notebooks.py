@@ -21,7 +21,7 @@ from replication.paper import experiments, settings
 
 pytestmark = pytest.mark.xdist_group("notebooks")
 
-TINY = {"scenario": "learnable", "seeds": [0], "episodes": 3, "iterations": 100}
+TINY = {"scenario": "gazebo", "seeds": [0], "episodes": 3, "iterations": 100}
 REQUIRED = ("scenario", "seeds", "episodes", "iterations")
 
 
@@ -43,7 +43,9 @@ OUTPUTS = {
     "02_qlearning": [
         *_fig("fig4_qlearning", seeds=True),
         *_fig("fig4_qlearning_moving_average", seeds=True),
+        *_fig("fig4_qlearning_cap200", seeds=True),
         "data/02_qlearning_episodes.parquet",
+        "data/02_qlearning_capped_episodes.parquet",
         "recordings/02_qlearning.rrd",
     ],
     "03_dqn": [
@@ -57,6 +59,7 @@ OUTPUTS = {
     "04_controllers": [
         *_fig("fig8_controllers", seeds=True),
         *_fig("fig8_controllers_upright-com", seeds=True),
+        "data/04_rollouts_gazebo.parquet",
         "data/04_rollouts_learnable.parquet",
         "data/04_rollouts_paper.parquet",
         "data/04_rollouts_original-code.parquet",
@@ -66,11 +69,19 @@ OUTPUTS = {
     ],
     "05_scenarios": [
         *_fig("fig_scenarios", seeds=True),
+        *_fig("fig_ablation_gazebo", seeds=True),
+        *_fig("fig_ablation_learnable", seeds=True),
         "data/05_scenarios_episodes.parquet",
         "data/05_scenarios_summary.csv",
         "recordings/05_scenarios.rrd",
     ],
-    "06_report": ["REPORT.md", "data/06_claims.csv", "recordings/learning_curves.rrd"],
+    "06_authors_world": [
+        *_fig("fig_authors_prefill"),
+        *_fig("fig_authors_log"),
+        "data/06_match_values.parquet",
+        "data/06_match.csv",
+    ],
+    "07_report": ["REPORT.md", "data/07_claims.csv", "recordings/learning_curves.rrd"],
 }
 
 
@@ -170,19 +181,30 @@ def test_notebook_executes_and_writes_its_outputs(name, results):
         assert any(c.startswith("DQN") for c in summary["controller"])
         assert (summary["iterations"] <= 100).all()
         # What the report reads: the rollouts of each scenario, with their settings.
-        for sc in ("paper", "original-code", "learnable"):
+        for sc in ("gazebo", "paper", "original-code", "learnable"):
             saved = experiments.saved_fig8(sc, TINY["seeds"], TINY["episodes"], 100)
             assert saved is not None and any(c.startswith("DQN") for c in saved["controller"])
     if name == "05_scenarios":
         table = pd.read_parquet(results / "data/05_scenarios_episodes.parquet")
-        variants = experiments.scenario_variants([], True, "learnable")
+        variants = experiments.scenario_variants([], ("gazebo", "learnable"))
         assert set(table["variant"]) == set(variants)
         assert table["learner"].nunique() == len(experiments.SCENARIO_LEARNERS)
-    if name == "06_report":
+        ablated = table[~table["variant"].isin(scenarios.names())]
+        assert set(ablated["learner"]) == set(experiments.ABLATION_LEARNERS)
+    if name == "06_authors_world":
+        match_rows = pd.read_csv(results / "data/06_match.csv")
+        assert set(match_rows["variant"]) == set(experiments.scenario_variants([], ("gazebo",)))
+        gz = match_rows[
+            (match_rows["variant"] == "gazebo") & (match_rows["fingerprint"] == "quantum")
+        ]
+        assert gz["mean"].iloc[0] == pytest.approx(4.34e-4, rel=0.05)
+    if name == "07_report":
         body = (results / "REPORT.md").read_text()
         assert "| Q1 | Fig. 4 |" in body and "episodes = `3`" in body
         assert "| command_hold |" in body  # the deviation, measured in these runs
-        claims = pd.read_csv(results / "data/06_claims.csv")
+        assert "| velocity_reset + servo_gain |" in body  # gazebo's mechanisms
+        assert "## Match to the authors' output" in body
+        claims = pd.read_csv(results / "data/07_claims.csv")
         assert set(claims["verdict"]) == {"inconclusive"}  # one seed decides nothing
 
 

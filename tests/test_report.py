@@ -133,7 +133,7 @@ def training() -> pd.DataFrame:
     return pd.concat(runs, ignore_index=True)
 
 
-def _rollout(controller, seed, held, cap=CAP):
+def _rollout(controller, seed, held, cap=CAP, amplitude=1.0):
     n = min(held + 1, cap)
     it = np.arange(1, n + 1)
     terminated = held < cap
@@ -143,7 +143,7 @@ def _rollout(controller, seed, held, cap=CAP):
             "seed": seed,
             "iteration": it,
             "time_s": it * 0.001,
-            "pitch_true_deg": np.linspace(0, 5.5 if terminated else 1.0, n),
+            "pitch_true_deg": np.linspace(0, 5.5 if terminated else amplitude, n),
             "command_m_s": 1.0,
             "reward": np.r_[np.ones(n - 1), 0.0 if terminated else 1.0],
             "terminated": np.r_[np.zeros(n - 1, bool), terminated],
@@ -158,7 +158,7 @@ def rollouts() -> pd.DataFrame:
     for seed, lqr in enumerate([10, 20, 30]):
         parts += [
             _rollout("PID", seed, CAP),
-            _rollout("fuzzy P", seed, CAP),
+            _rollout("fuzzy P", seed, CAP, amplitude=2.0),  # holds as long, swings wider
             _rollout("LQR (authors)", seed, lqr),
         ]
     out = pd.concat(parts, ignore_index=True)
@@ -167,26 +167,35 @@ def rollouts() -> pd.DataFrame:
 
 
 EXPECTED = {
+    "Q0": "not reproduced",  # alpha 0.7 and 0.8 do reach the cap: 2 of 3 alphas per seed
     "Q1": "reproduced",  # first full at 101, 151, 201 <= 400
     "Q2": "reproduced",
     "Q3": "reproduced",  # alpha 0.65 never reaches the cap in 1500 episodes
     "Q4": "reproduced",  # 0.7 fails every other episode after its first full one, 0.8 never
+    "Q1/200": "inconclusive",  # no runs capped at 200 in the fixture
+    "Q2/200": "inconclusive",
+    "Q3/200": "inconclusive",
+    "Q4/200": "inconclusive",
+    "D0": "reproduced",  # 0.65's mean reward ~97 against 55 and 40
     "D1": "reproduced",  # 88 in [78.75, 96.25]
     "D2": "reproduced",  # 150-170 <= 200
+    "D2m": "reproduced",  # the moving average reaches 95 % ten episodes earlier: 140-160
     "D3": "reproduced",  # 55 in [45, 66]: short episodes do not scale with the cap
     "D4": "not reproduced",  # 40 < 45
     "D5": "reproduced",
+    "D5m": "reproduced",  # 26, 20, 35
     "D6": "inconclusive",  # 100, 300, never: the interval straddles 200
+    "D6m": "inconclusive",  # 95, 295, never
     "N1": "reproduced",  # 31, 25, 40 in [15.5, 62]
     "N2": "reproduced",  # every seed is full from episode 40 at the latest, so from 45 on
     "C1": "reproduced",  # PID holds 100, LQR 10-30
-    "C2": "not reproduced",  # fuzzy holds as long as PID: the difference is 0, not > 0
+    "C2": "reproduced",  # fuzzy holds as long as PID (a tie): PID's RMS pitch is smaller
     "C3": "reproduced",
 }
 
 
 def test_claims_on_fixture_data(training, rollouts):
-    claims = verdicts.evaluate_claims(training, rollouts, n_boot=2000)
+    claims = verdicts.evaluate_claims(training, rollouts, n_boot=2000, iterations=CAP)
     got = dict(zip(claims["id"], claims["verdict"], strict=True))
     assert got == EXPECTED
     row = claims.set_index("id")
@@ -197,8 +206,25 @@ def test_claims_on_fixture_data(training, rollouts):
     assert row.loc["D3", "target"] == "in [45, 66]"  # not scaled
     assert row.loc["D6", "ci_hi"] == math.inf
     assert row.loc["C1", "mean"] == pytest.approx(80.0)
-    assert (row["n_seeds"].drop(["Q4"]) == 3).all()
-    assert set(row["scenario"]) == {"learnable"}
+    assert row.loc["C2", "reason"].startswith("every seed tied: judged on RMS true pitch")
+    assert row.loc["C2", "mean"] < 0  # PID's RMS minus fuzzy's
+    assert row.loc["Q0", "mean"] == pytest.approx(2 / 3)  # per seed, averaged over alphas
+    assert row.loc["D2m", "per_seed"] == "0: 140, 1: 150, 2: 160"
+    measured = [c for c in EXPECTED if not c.endswith("/200")]
+    assert (row.loc[measured, "n_seeds"].drop(["Q4"]) == 3).all()
+    assert set(row.loc[measured, "scenario"]) == {"learnable"}
+
+
+def test_capped_claims_measure_only_the_runs_of_their_cap(training, rollouts):
+    capped = training[training["kind"] == "qlearning"].copy()
+    capped["max_iterations"] = 200
+    capped["key"] = capped["key"] + "-200"
+    both = pd.concat([training, capped], ignore_index=True)
+    claims = verdicts.evaluate_claims(both, rollouts, n_boot=500, iterations=CAP)
+    row = claims.set_index("id")
+    assert row.loc["Q1/200", "per_seed"] == row.loc["Q1", "per_seed"] == "0: 101, 1: 151, 2: 201"
+    assert row.loc["Q1/200", "cap"] == 200 and row.loc["Q1", "cap"] == CAP
+    assert "capped at 200" in row.loc["Q1/200", "measure"]
 
 
 def test_every_claim_of_the_reference_is_covered():
@@ -209,12 +235,12 @@ def test_every_claim_of_the_reference_is_covered():
 
 def test_short_runs_and_few_seeds_are_inconclusive(training, rollouts):
     short = training[training["episode"] < 50]  # nobody's first full Q-learning episode yet
-    claims = verdicts.evaluate_claims(short, rollouts, n_boot=500).set_index("id")
+    claims = verdicts.evaluate_claims(short, rollouts, n_boot=500, iterations=CAP).set_index("id")
     assert claims.loc["Q1", "verdict"] == "inconclusive"
     assert "horizon" in claims.loc["Q1", "reason"]
     assert claims.loc["Q3", "verdict"] == "inconclusive"  # "never" needs the full 1500
     one = verdicts.evaluate_claims(
-        training[training["seed"] == 0], rollouts[rollouts["seed"] == 0], n_boot=500
+        training[training["seed"] == 0], rollouts[rollouts["seed"] == 0], n_boot=500, iterations=CAP
     )
     assert set(one["verdict"]) == {"inconclusive"}
     assert one.set_index("id").loc["Q1", "reason"] == "1 seed < 3"
@@ -257,7 +283,7 @@ def test_identical_across_finds_parameters_without_effect(training):
 
 # --- the document ---------------------------------------------------------------------------
 def test_report_markdown(training, rollouts, tmp_path):
-    claims = verdicts.evaluate_claims(training, rollouts, n_boot=500)
+    claims = verdicts.evaluate_claims(training, rollouts, n_boot=500, iterations=CAP)
     controllers = experiments.rollout_summary(rollouts)
     runs = pd.DataFrame({"wall_time_s": [2.0, 3.0], "iterations": [1000, 4000], "host": ["a", "a"]})
     prov = provenance.provenance(
@@ -274,10 +300,16 @@ def test_report_markdown(training, rollouts, tmp_path):
     path = report.write(text, tmp_path / "REPORT.md")
     body = path.read_text()
     assert body.startswith("# Replication report")
-    assert "**Verdicts:** 12 reproduced, 2 not reproduced, 1 inconclusive, of 15 claims." in body
+    n = {v: list(EXPECTED.values()).count(v) for v in stats.VERDICTS}
+    assert (
+        f"**Verdicts:** {n['reproduced']} reproduced, {n['not reproduced']} not reproduced, "
+        f"{n['inconclusive']} inconclusive, of {len(EXPECTED)} (claim, scenario) pairs." in body
+    )
     for cid in EXPECTED:
         assert re.search(rf"^\| {cid} \|", body, re.M), cid
-    assert "| Q1 | Fig. 4 |" in body and "101, 1: 151, 2: 201" in body
+    q1 = next(line for line in body.splitlines() if line.startswith("| Q1 | Fig. 4 |"))
+    assert q1.endswith("| 151 [101, 201] **reproduced** |")  # the `learnable` block
+    assert "| scenario | reproduced | not reproduced | inconclusive |" in body
     # The discrepancy table has one column per registered scenario, read from the registry.
     header = next(line for line in body.splitlines() if line.startswith("| item |"))
     for name in scenarios.REGISTRY:
@@ -309,15 +341,15 @@ def test_the_deviations_of_learnable_are_stated_from_the_ablation_runs(training,
         }
     )
     dev = discrepancies.deviation_evidence(ablation).iloc[0]
-    assert dev["deviation"] == "command_hold" and dev["`paper`"] == "0.1"
+    assert dev["mechanism"] == "command_hold" and dev["`paper`"] == "0.1"
     assert dev["with it: reached the cap"] == "5/5" and dev["undone: reached the cap"] == "0/5"
     timing = pd.DataFrame(
         {"scenario": ["paper"], "control_period": [1], "median": [12.0], "max": [30]}
         | {"median_in_authors_range": [False]}
     )
-    claims = verdicts.evaluate_claims(training, rollouts, n_boot=200)
-    body = report.build(claims, ablation=ablation, timing=timing)
+    claims = verdicts.evaluate_claims(training, rollouts, n_boot=200, iterations=CAP)
+    body = report.build(claims, ablations={"learnable": ablation}, timing=timing)
     assert "| command_hold | Q-learning | 0 | 0.1 | 5/5 | 99 | 0/5 | never |" in body
     assert "28-215" in body and "| paper | 1 | 12 | False |" in body
     # Without runs, no number is claimed.
-    assert "(no ablation runs given)" in report.build(claims)
+    assert "(no ablation runs given)" in report.build(claims, ablations={"learnable": None})

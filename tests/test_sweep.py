@@ -142,7 +142,7 @@ def test_check_parameters_accepts_the_notebook_defaults():
         "run1_hidden": [20, 20],
         "moving_average": 0,
         "compared_scenarios": [],
-        "with_ablations": True,
+        "ablation_bases": ["gazebo", "learnable"],
         "camera_every": 0,
     }
     assert parameters.check(**ok) == ok

@@ -81,9 +81,41 @@ def instability(run: pd.DataFrame) -> tuple[float, bool]:
     return float(1.0 - full[idx[0] + 1 :].mean()), False
 
 
+def moving_average_reaches(
+    run: pd.DataFrame, window: int = 100, level: float = 0.95
+) -> tuple[float, bool]:
+    """The first episode (from 1) from which the mean reward of ``window`` episodes
+    reaches ``level`` of the cap, as the authors plotted it: their curve is
+    ``np.convolve(rewards, ones(window) / window, "valid")``, so its point at episode
+    ``e`` averages episodes ``e ... e + window - 1``. inf (censored) if it never does."""
+    r = run.sort_values("episode")["return"].to_numpy(dtype=float)
+    cap = float(run["max_iterations"].iloc[0])
+    if len(r) < window:
+        return math.inf, True
+    ma = np.convolve(r, np.ones(window) / window, "valid")
+    hit = np.flatnonzero(ma >= level * cap)
+    return (float(hit[0] + 1), False) if len(hit) else (math.inf, True)
+
+
 def iterations_held(rollout: pd.DataFrame) -> tuple[float, bool]:
     """Iterations a rollout stayed inside the limit (its reward sum)."""
     return float(rollout["reward"].sum()), False
+
+
+def rms_pitch(rollout: pd.DataFrame) -> tuple[float, bool]:
+    """Root-mean-square true pitch of a rollout, degrees (Fig. 8's response, in one number)."""
+    return float(np.sqrt(np.mean(rollout["pitch_true_deg"].to_numpy(dtype=float) ** 2))), False
+
+
+def settling_time(rollout: pd.DataFrame, band: float = 1.0) -> float:
+    """Seconds until the true pitch stays within ``band`` degrees for good (inf if it
+    never does, 0 if it always did)."""
+    outside = np.flatnonzero(np.abs(rollout["pitch_true_deg"].to_numpy(dtype=float)) > band)
+    if not len(outside):
+        return 0.0
+    if outside[-1] == len(rollout) - 1:
+        return math.inf
+    return float(rollout["time_s"].to_numpy()[outside[-1] + 1])
 
 
 #: Every measure a claim can name, and what it is in words (``{0}``: its first argument).
@@ -96,6 +128,11 @@ MEASURES: dict[str, tuple[Callable[..., tuple[float, bool]], str]] = {
     "full_fraction_last": (full_fraction_last, "share of full episodes in the last {0}"),
     "instability": (instability, "share of failed episodes after the first full one"),
     "iterations_held": (iterations_held, "iterations held in the limit"),
+    "moving_average_reaches": (
+        moving_average_reaches,
+        "first episode whose {0}-episode moving average reaches {1:.0%} of the cap",
+    ),
+    "rms_pitch": (rms_pitch, "RMS true pitch, degrees"),
 }
 
 
@@ -135,40 +172,62 @@ def run_summary(training: pd.DataFrame) -> pd.DataFrame:
     )
 
 
-def identical_across(training: pd.DataFrame, column: str = "alpha") -> pd.DataFrame:
-    """Configurations whose runs are identical, episode for episode, for every ``column`` value.
+def parting_across(training: pd.DataFrame, column: str = "alpha") -> pd.DataFrame:
+    """Per configuration and seed: do the runs that differ only in ``column`` coincide?
 
-    Runs that differ only in ``column`` (same kind, network, discount, scenario and seed)
-    are compared by their per-episode lengths; a group is listed when every seed's runs
-    coincide although ``column`` takes several values -- the parameter had no effect.
+    Runs with the same kind, network, discount, scenario and seed are compared by their
+    per-episode lengths.
 
     Returns:
-        One row per such group: the config columns, the ``column`` values and the seeds.
+        One row per (configuration, seed) with two or more ``column`` values: the config
+        columns, ``seed``, the ``column`` values, and ``parted_at`` -- the first episode
+        (from 1) at which some run differs from the first, or None if all coincide.
     """
     if training is None or len(training) == 0 or column not in training.columns:
         return pd.DataFrame()
     keys = [c for c in CONFIG_COLUMNS if c != column and c in training.columns]
     rows = []
-    for group, g in training.groupby(keys, sort=False, dropna=False):
-        values = sorted(g[column].unique())
-        if len(values) < 2:
+    for group, g in training.groupby([*keys, "seed"], sort=False, dropna=False):
+        runs = {v: r.sort_values("episode")["length"].to_numpy() for v, r in g.groupby(column)}
+        if len(runs) < 2:
             continue
-        same = True
-        for _, by_seed in g.groupby("seed"):
-            runs = [
-                r.sort_values("episode")["length"].to_numpy() for _, r in by_seed.groupby(column)
-            ]
-            if len(runs) < 2 or any(
-                len(r) != len(runs[0]) or (r != runs[0]).any() for r in runs[1:]
-            ):
-                same = False
-                break
-        if same:
+        first, *rest = runs.values()
+        parted = None
+        for r in rest:
+            n = min(len(r), len(first))
+            diff = np.flatnonzero(r[:n] != first[:n])
+            at = int(diff[0]) + 1 if len(diff) else (n + 1 if len(r) != len(first) else None)
+            if at is not None:
+                parted = at if parted is None else min(parted, at)
+        rows.append(
+            {
+                **dict(zip([*keys, "seed"], group, strict=True)),
+                column: sorted(runs),
+                "parted_at": parted,
+            }
+        )
+    return pd.DataFrame(rows)
+
+
+def identical_across(training: pd.DataFrame, column: str = "alpha") -> pd.DataFrame:
+    """Configurations whose runs are identical, episode for episode, for every ``column``
+    value and every seed: the parameter had no effect (:func:`parting_across`).
+
+    Returns:
+        One row per such group: the config columns, the ``column`` values and the seeds.
+    """
+    parts = parting_across(training, column)
+    if not len(parts):
+        return pd.DataFrame()
+    keys = [c for c in CONFIG_COLUMNS if c != column and c in parts.columns]
+    rows = []
+    for group, g in parts.groupby(keys, sort=False, dropna=False):
+        if g["parted_at"].isna().all():
             rows.append(
                 {
                     **dict(zip(keys, group, strict=True)),
-                    column: values,
-                    "seeds": sorted(g["seed"].unique()),
+                    column: g[column].iloc[0],
+                    "seeds": sorted(g["seed"].tolist()),
                 }
             )
     return pd.DataFrame(rows)

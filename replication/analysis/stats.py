@@ -96,6 +96,11 @@ def greater_than(x: float) -> Interval:
     return Interval(lo=x, lo_closed=False)
 
 
+def less_than(x: float) -> Interval:
+    """``< x``."""
+    return Interval(hi=x, hi_closed=False)
+
+
 def equal_to(x: float) -> Interval:
     """``= x``."""
     return Interval(lo=x, hi=x)

@@ -15,11 +15,11 @@ from typing import Any
 
 import pandas as pd
 
-from replication import evidence, paths, scenarios
+from replication import authors, evidence, paths, scenarios
 from replication.analysis.display import fmt
-from replication.analysis.measures import identical_across, run_summary
+from replication.analysis.measures import parting_across, run_summary
 from replication.analysis.stats import APPROX, MIN_SEEDS, N_BOOT, VERDICTS
-from replication.paper import discrepancies
+from replication.paper import discrepancies, match
 from replication.paper.settings import ITERATIONS
 
 
@@ -33,8 +33,50 @@ def markdown_table(df: pd.DataFrame) -> str:
     return "\n".join(lines)
 
 
+def _scenario_of(claims: pd.DataFrame) -> pd.Series:
+    """Each claim row's scenario name (without the ``[overrides]`` of its runs)."""
+    return claims["scenario"].astype(str).str.split(" [", n=1, regex=False).str[0]
+
+
+def verdict_counts(claims: pd.DataFrame) -> pd.DataFrame:
+    """Per scenario: how many claims are reproduced, not reproduced, inconclusive."""
+    counts = pd.crosstab(_scenario_of(claims), claims["verdict"])
+    counts = counts.reindex(columns=list(VERDICTS), fill_value=0)
+    order = list(dict.fromkeys(_scenario_of(claims)))
+    return counts.reindex(order).rename_axis("scenario").reset_index()
+
+
+def claims_by_scenario(claims: pd.DataFrame) -> str:
+    """One row per claim, a column block per scenario: measured mean [95 % CI], verdict."""
+    scen = _scenario_of(claims)
+    order = [s for s in dict.fromkeys(scen) if s]
+    first = claims.drop_duplicates("id").set_index("id")
+    shown = pd.DataFrame(
+        {
+            "#": first.index,
+            "source": first["figure"].to_numpy(),
+            "claim (paper)": first["claim"].to_numpy(),
+            "measure": first["measure"].to_numpy(),
+            "claim holds if": first["target"].to_numpy(),
+        }
+    )
+    for sc in order:
+        rows = claims[scen == sc].set_index("id")
+        cells = []
+        for cid in first.index:
+            if cid not in rows.index:
+                cells.append("—")
+                continue
+            r = rows.loc[cid]
+            cells.append(
+                f"{fmt(r['mean'])} [{fmt(r['ci_lo'])}, {fmt(r['ci_hi'])}] **{r['verdict']}**"
+            )
+        shown[f"`{sc}`"] = cells
+    return markdown_table(shown)
+
+
 def claims_markdown(claims: pd.DataFrame) -> str:
-    """The claims table as shown in the report."""
+    """The claims table with every detail (per seed, reason), one row per claim and scenario."""
     shown = pd.DataFrame(
         {
             "#": claims["id"],
@@ -57,6 +99,142 @@ def claims_markdown(claims: pd.DataFrame) -> str:
     return markdown_table(shown)
 
 
+def match_markdown(table: pd.DataFrame, variants: Sequence[str]) -> str:
+    """The match table: one row per fingerprint, the authors' value, and per variant its
+    per-seed mean [95 % CI] (range) and verdict."""
+    rows = []
+    for _, g in table.groupby("fingerprint", sort=False):
+        g = g.set_index("variant")
+        row = {"fingerprint": g["what"].iloc[0], "authors": g["authors"].iloc[0]}
+        for v in variants:
+            if v not in g.index:
+                row[f"`{v}`"] = "—"
+                continue
+            r = g.loc[v]
+            row[f"`{v}`"] = (
+                f"{fmt(r['mean'])} [{fmt(r['ci_lo'])}, {fmt(r['ci_hi'])}] "
+                f"({fmt(r['min'])}–{fmt(r['max'])}) **{r['verdict']}**"
+            )
+        rows.append(row)
+    return markdown_table(pd.DataFrame(rows))
+
+
+_MARK = {"matches": "✓", "differs": "✗", "inconclusive": "?"}
+
+
+def match_grid(table: pd.DataFrame, variants: Sequence[str]) -> str:
+    """Verdicts only: one row per variant, one column per fingerprint (✓ ✗ ?), and counts."""
+    counts = match.match_counts(table)
+    rows = []
+    for v in variants:
+        g = table[table["variant"] == v].set_index("fingerprint")
+        row = {"variant": f"`{v}`"}
+        row.update({f: _MARK[g.loc[f, "verdict"]] for f in g.index})
+        row.update({k: int(counts.loc[v, k]) for k in match.MATCH_VERDICTS})
+        rows.append(row)
+    return markdown_table(pd.DataFrame(rows))
+
+
+def _match_section(table: pd.DataFrame | None) -> list[str]:
+    """The match to the authors' output: the rule, the registered scenarios in full, every
+    variant's verdicts, and what the data say of ``original-code``'s timing."""
+    if table is None or not len(table):
+        return []
+    variants = list(dict.fromkeys(table["variant"]))
+    registered = [v for v in variants if v in scenarios.REGISTRY]
+    counts = match.match_counts(table)
+    n = len(match.FINGERPRINTS)
+    out = [
+        "## Match to the authors' output",
+        "",
+        "The authors' notebook printed the replay memory after its 1000-step random pre-fill "
+        "(which never reset) and the training log of its 2×40 DQN (`replication.authors`: "
+        f"{authors_source()}). Each fingerprint is measured on those and, per seed, on each "
+        "scenario's own pre-fill (`evidence.simulate_prefill`) and runs of the same DQN. "
+        f"**Rule:** a scenario *matches* a fingerprint if the authors' value lies within its "
+        f"per-seed range widened by {match.MATCH_TOLERANCE:.0%} of the authors' value (the "
+        "authors ran one seed: is it a plausible draw?), *differs* otherwise, *inconclusive* "
+        f"with fewer than {match.MATCH_MIN_SEEDS} seeds. Cells: mean [95 % CI] (range over seeds).",
+        "",
+        "Fingerprints matched, of "
+        + f"{n}: "
+        + ", ".join(f"`{v}` {int(counts.loc[v, 'matches'])}" for v in registered)
+        + ".",
+        "",
+        match_markdown(table, registered),
+        "",
+    ]
+    ablated = [v for v in variants if v not in scenarios.REGISTRY]
+    if ablated:
+        out += [
+            "Each mechanism of `gazebo` undone in turn (✓ matches, ✗ differs, ? inconclusive):",
+            "",
+            match_grid(table, [v for v in variants if v == "gazebo"] + ablated),
+            "",
+        ]
+    if {"gazebo", "original-code"} <= set(registered):
+        g = table.set_index(["fingerprint", "variant"])["verdict"]
+        contra = [
+            f
+            for f in match.FINGERPRINTS
+            if g.get((f, "gazebo")) == "matches" and g.get((f, "original-code")) == "differs"
+        ]
+        if contra:
+            out += [
+                "**`original-code` is an ablation, not the authors' world.** Its timing (1 ms "
+                "iterations, no command hold) was first chosen from the random-policy episode "
+                "lengths alone; the pre-fill trace contradicts it: `gazebo` matches and "
+                "`original-code` differs on "
+                + ", ".join(f"*{match.FINGERPRINTS[f][1]}*" for f in contra)
+                + ".",
+                "",
+            ]
+    return out
+
+
+def authors_source() -> str:
+    """``repository@commit, notebook`` of the authors' printed output."""
+    src = authors.SOURCE
+    return f"{src['repository']} @ {src['commit'][:7]}, {src['notebook']}"
+
+
+def _alpha_section(training: pd.DataFrame) -> list[str]:
+    """Where alpha changed nothing, and where it did: from the runs, with the reason."""
+    parts = parting_across(training, "alpha")
+    if not len(parts):
+        return []
+    dqn = parts[parts["kind"] == "dqn"]
+    if not len(dqn):
+        return []
+    keys = ["scenario", "hidden", "gamma"]
+    rows = []
+    for group, g in dqn.groupby(keys, sort=False):
+        parted = g[g["parted_at"].notna()]
+        rows.append(
+            {
+                **dict(zip(keys, group, strict=True)),
+                "alphas": g["alpha"].iloc[0],
+                "seeds identical for every α": f"{len(g) - len(parted)}/{len(g)}",
+                "parted (seed: first differing episode)": ", ".join(
+                    f"{int(r.seed)}: {int(r.parted_at)}" for r in parted.itertuples()
+                )
+                or "—",
+            }
+        )
+    return [
+        "**α in the authors' DQN recipe.** Its target is Q[a] + α·(r + γ max Q′) and its loss "
+        "the mean absolute error, fitted as Keras did: 4 Adam steps (batch 32) on one set of "
+        "targets computed before the fit. On the first step the gradient on Q[a] is "
+        "−sign(r + γ max Q′)/N for every α > 0, so α cancels; on the later steps it matters "
+        "only where an earlier step of the same fit moved a prediction by more than "
+        "α·|r + γ max Q′|, and runs that differ only in α part there. Measured, runs of the "
+        "same seed:",
+        "",
+        markdown_table(pd.DataFrame(rows)),
+        "",
+    ]
+
+
 def build(
     claims: pd.DataFrame,
     training: pd.DataFrame | None = None,
@@ -65,8 +243,9 @@ def build(
     prov: Mapping[str, Any] | None = None,
     figures: Sequence[str | Path] = (),
     min_seeds: int = MIN_SEEDS,
-    ablation: pd.DataFrame | None = None,
+    ablations: Mapping[str, pd.DataFrame] | None = None,
     timing: pd.DataFrame | None = None,
+    match_table: pd.DataFrame | None = None,
 ) -> str:
     """The report's Markdown text.
 
@@ -78,10 +257,11 @@ def build(
         prov: :func:`replication.outputs.provenance.provenance` output.
         figures: figure files to link (relative to the report, if under the results root).
         min_seeds: the rule's minimum number of seeds (stated in the text).
-        ablation: :func:`replication.analysis.measures.run_summary` of the ablation of
-            ``learnable`` (the evidence for its deviations from ``paper``).
+        ablations: per ablated scenario (``gazebo``, ``learnable``), the
+            :func:`replication.analysis.measures.run_summary` of its ablation runs.
         timing: :func:`replication.evidence.timing_table` output (the evidence for the
             iteration timing).
+        match_table: :func:`replication.paper.match.match_table` of every variant.
     """
     settings = dict(settings or {})
     counts = claims["verdict"].value_counts().reindex(list(VERDICTS), fill_value=0)
@@ -89,7 +269,7 @@ def build(
         "# Replication report: Rahman, Rashid & Hossain (2018), arXiv 1807.08272",
         "",
         "Q-learning and DQN for a self-balancing robot, replicated in MuJoCo/dm_control. "
-        "Generated by `notebooks/06_report.py` (`make replicate`); do not edit by hand.",
+        "Generated by `notebooks/07_report.py` (`make replicate`); do not edit by hand.",
         "",
         "**Settings:** "
         + ", ".join(
@@ -97,8 +277,13 @@ def build(
         ),
         "",
         f"**Verdicts:** {counts['reproduced']} reproduced, {counts['not reproduced']} not reproduced, "
-        f"{counts['inconclusive']} inconclusive, of {len(claims)} claims.",
+        f"{counts['inconclusive']} inconclusive, of {len(claims)} (claim, scenario) pairs.",
         "",
+        markdown_table(verdict_counts(claims)),
+        "",
+    ]
+    out += _match_section(match_table)
+    out += [
         "## Claims",
         "",
         "Each claim is a set of values of its measure (column *claim holds if*); each seed gives one "
@@ -111,23 +296,14 @@ def build(
         f"its {ITERATIONS}-iteration maximum (D1's 1750) is scaled by cap/{ITERATIONS}; short-episode "
         f"rewards (D3, D4) are not. 'Approximately' is ±{APPROX:.0%}.",
         "",
-        claims_markdown(claims),
+        claims_by_scenario(claims),
+        "",
+        "Every value per seed, and the reason for each verdict, are in `data/07_claims.csv`.",
         "",
     ]
     if training is not None and len(training):
         out += ["## Training runs per configuration", "", markdown_table(run_summary(training)), ""]
-        same = identical_across(training, "alpha")
-        if len(same):
-            out += [
-                "**α had no effect** in these configurations: for every seed, the runs with "
-                "different α are identical episode for episode. (With the DQN defaults -- the "
-                "authors' target Q[a] + α·(r + γ max Q′) and a mean-absolute-error loss -- the "
-                "loss gradient on Q[a] is sign(−α·(r + γ max Q′))/N = −sign(r + γ max Q′)/N for "
-                "every α > 0: α cancels.)",
-                "",
-                markdown_table(same),
-                "",
-            ]
+        out += _alpha_section(training)
     if controllers is not None and len(controllers):
         by = ["scenario", "controller"] if "scenario" in controllers else ["controller"]
         summ = (
@@ -137,6 +313,7 @@ def build(
                 held_mean=("iterations_held", "mean"),
                 held_min=("iterations_held", "min"),
                 rms_pitch_deg=("rms_pitch_deg", "mean"),
+                settling_time_s=("settling_time_s", "median"),
                 max_abs_command=("max_abs_command", "max"),
             )
             .reset_index()
@@ -151,7 +328,7 @@ def build(
         markdown_table(discrepancies.discrepancy_table()),
         "",
     ]
-    out += _evidence(ablation, timing)
+    out += _evidence(ablations or {}, timing)
     if figures:
         out += ["## Figures", ""]
         root = paths.results()
@@ -190,16 +367,20 @@ def write(text: str, path: str | Path | None = None) -> Path:
     return p
 
 
-def _evidence(ablation: pd.DataFrame | None, timing: pd.DataFrame | None) -> list[str]:
-    """The measured reasons for ``learnable``'s deviations and for the timing, as lines."""
-    fields = ", ".join(f"`{f}`" for f in scenarios.LEARNABLE_DEVIATIONS) or "none"
-    out = [
-        f"**Deviations of `learnable` from `paper`:** {fields}. Each is undone in turn in "
-        "notebook 05's ablation; the runs of these settings, with it and undone:",
-        "",
-    ]
-    dev = discrepancies.deviation_evidence(ablation)
-    out += [markdown_table(dev) if len(dev) else "(no ablation runs given)", ""]
+def _evidence(ablations: Mapping[str, pd.DataFrame], timing: pd.DataFrame | None) -> list[str]:
+    """The measured effect of each mechanism of ``gazebo`` and each deviation of
+    ``learnable``, and the random-policy timing, as lines."""
+    out = []
+    for base, summary in ablations.items():
+        groups = scenarios.ABLATIONS.get(base, ())
+        names = "; ".join(" + ".join(f"`{f}`" for f in g) for g in groups) or "none"
+        out += [
+            f"**Ablation of `{base}`** (each set back to `paper`'s value in turn, notebook 05): "
+            f"{names}. The runs of these settings, with it and undone:",
+            "",
+        ]
+        dev = discrepancies.deviation_evidence(summary, base)
+        out += [markdown_table(dev) if len(dev) else "(no ablation runs given)", ""]
     if timing is not None and len(timing):
         lo, hi = evidence.AUTHORS_RANDOM_EPISODES
         out += [

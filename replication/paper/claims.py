@@ -20,6 +20,7 @@ from replication.analysis.stats import (
     between,
     equal_to,
     greater_than,
+    less_than,
     near,
 )
 from replication.paper.settings import DQN_RUN1, DQN_RUN2, FIG4_QLEARNING, Setting
@@ -46,22 +47,46 @@ class Claim:
     """The target is a reward at the paper's 2000-iteration cap (scaled by cap / 2000)."""
     horizon: int | None = None
     """Episodes the claim needs observed (a censored value in a shorter run decides nothing)."""
+    cap: int | None = None
+    """The runs' iteration cap; None: the replication's (the pipeline's ``iterations``).
+    Q-learning's claims are measured again at 200, the maximum the paper writes for it."""
+    tiebreak: tuple[str, Interval] | None = None
+    """For a comparison: a second measure and its set, used when every seed ties on the
+    first (e.g. both controllers hold the whole rollout)."""
 
     def describe_measure(self) -> str:
         """The measure in words."""
         text = MEASURES[self.measure][1].format(*self.args)
+        if self.cap is not None:
+            text += f", runs capped at {self.cap} iterations"
         return f"{text}, difference" if self.compare else text
 
 
-def _sel(setting: Setting | None = None, alpha: float | None = None, **kw) -> tuple:
-    """Column == value filters: a setting's runs at ``alpha``, or columns by name."""
+def _sel(setting: Setting | None = None, alpha=None, **kw) -> tuple:
+    """Column == value filters: a setting's runs at ``alpha`` (a tuple: any of them, the
+    seed's runs averaged), or columns by name."""
     cols = setting.select(alpha) if setting is not None else {}
     return tuple({**cols, **kw}.items())
 
 
 _Q, _D1, _D2 = FIG4_QLEARNING, DQN_RUN1, DQN_RUN2
 
+#: PID against another controller: it holds longer, or, when both hold the whole rollout,
+#: its pitch stays smaller (Fig. 8 plots the pitch response).
+_PID_STEADIER = ("rms_pitch", less_than(0.0))
+
 CLAIMS: tuple[Claim, ...] = (
+    Claim(
+        "Q0",
+        "Fig. 4",
+        "Q-learning, α 0.7, 0.65 and 0.8: the robot couldn't reach the target rewards within "
+        "the training period (tex line 74; the target taken as a full-length episode)",
+        "training",
+        _sel(_Q, _Q.alphas),
+        "ever_full",
+        equal_to(0.0),
+        horizon=1500,
+    ),
     Claim(
         "Q1",
         "Fig. 4",
@@ -102,6 +127,69 @@ CLAIMS: tuple[Claim, ...] = (
         greater_than(0.0),
         compare=_sel(_Q, 0.8),
     ),
+    *(
+        Claim(
+            f"{c_id}/200",
+            "Fig. 4",
+            f"{text} (the maximum written as 200: runs capped at 200 iterations)",
+            "training",
+            sel,
+            measure,
+            target,
+            compare=compare,
+            horizon=horizon,
+            cap=200,
+        )
+        for c_id, text, sel, measure, target, compare, horizon in (
+            (
+                "Q1",
+                "Q-learning, α 0.7: reaches the maximum within 400 episodes",
+                _sel(_Q, 0.7),
+                "first_full_episode",
+                at_most(400),
+                None,
+                400,
+            ),
+            (
+                "Q2",
+                "Q-learning, α 0.8: reaches the maximum within 400 episodes",
+                _sel(_Q, 0.8),
+                "first_full_episode",
+                at_most(400),
+                None,
+                400,
+            ),
+            (
+                "Q3",
+                "Q-learning, α 0.65: never reaches the maximum",
+                _sel(_Q, 0.65),
+                "ever_full",
+                equal_to(0.0),
+                None,
+                1500,
+            ),
+            (
+                "Q4",
+                "Q-learning: the α 0.7 curve is less stable than the α 0.8 curve",
+                _sel(_Q, 0.7),
+                "instability",
+                greater_than(0.0),
+                _sel(_Q, 0.8),
+                None,
+            ),
+        )
+    ),
+    Claim(
+        "D0",
+        "Fig. 6",
+        "DQN 2×20, γ 0.999: the total rewards for α 0.65 are significantly higher than for "
+        "α 0.7 and 0.8 (tex line 204)",
+        "training",
+        _sel(_D1, 0.65),
+        "mean_return",
+        greater_than(0.0),
+        compare=_sel(_D1, (0.7, 0.8)),
+    ),
     Claim(
         "D1",
         "Fig. 6",
@@ -123,6 +211,18 @@ CLAIMS: tuple[Claim, ...] = (
         "first_full_episode",
         at_most(200),
         horizon=200,
+    ),
+    Claim(
+        "D2m",
+        "Fig. 6",
+        "DQN 2×20, γ 0.999, α 0.65: reaches the maximum, 2000, within 200 episodes, on the "
+        "100-episode moving average the authors plotted",
+        "training",
+        _sel(_D1, 0.65),
+        "moving_average_reaches",
+        at_most(200),
+        args=(100, 0.95),
+        horizon=299,
     ),
     Claim(
         "D3",
@@ -153,6 +253,18 @@ CLAIMS: tuple[Claim, ...] = (
         horizon=200,
     ),
     Claim(
+        "D5m",
+        "Fig. 7",
+        "DQN 2×40, γ 0.9, α 0.7: reaches the highest accumulated reward within 200 "
+        "episodes, on the 100-episode moving average the authors plotted",
+        "training",
+        _sel(_D2, 0.7),
+        "moving_average_reaches",
+        at_most(200),
+        args=(100, 0.95),
+        horizon=299,
+    ),
+    Claim(
         "D6",
         "Fig. 7",
         "DQN 2×40, γ 0.9, α 0.8: reaches the highest accumulated reward within 200 episodes",
@@ -161,6 +273,18 @@ CLAIMS: tuple[Claim, ...] = (
         "first_full_episode",
         at_most(200),
         horizon=200,
+    ),
+    Claim(
+        "D6m",
+        "Fig. 7",
+        "DQN 2×40, γ 0.9, α 0.8: reaches the highest accumulated reward within 200 "
+        "episodes, on the 100-episode moving average the authors plotted",
+        "training",
+        _sel(_D2, 0.8),
+        "moving_average_reaches",
+        at_most(200),
+        args=(100, 0.95),
+        horizon=299,
     ),
     Claim(
         "N1",
@@ -186,22 +310,26 @@ CLAIMS: tuple[Claim, ...] = (
     Claim(
         "C1",
         "Fig. 8",
-        "LQR less stable than PID (authors' gains): PID holds longer",
+        "LQR less stable than PID (authors' gains): PID holds longer (on a tie, its pitch "
+        "is smaller: lower RMS)",
         "rollouts",
         _sel(controller="PID"),
         "iterations_held",
         greater_than(0.0),
         compare=_sel(controller="LQR (authors)"),
+        tiebreak=_PID_STEADIER,
     ),
     Claim(
         "C2",
         "Fig. 8",
-        "Fuzzy less stable than PID (authors' gains): PID holds longer",
+        "Fuzzy less stable than PID (authors' gains): PID holds longer (on a tie, its pitch "
+        "is smaller: lower RMS)",
         "rollouts",
         _sel(controller="PID"),
         "iterations_held",
         greater_than(0.0),
         compare=_sel(controller="fuzzy P"),
+        tiebreak=_PID_STEADIER,
     ),
     Claim(
         "C3",

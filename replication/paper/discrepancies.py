@@ -1,11 +1,12 @@
 """Every paper-vs-code discrepancy, the choice each scenario makes, and the evidence for
-the deviations of ``learnable`` -- computed from data, so no number in it can go stale.
+the mechanisms of ``gazebo`` and the deviations of ``learnable`` -- computed from data,
+so no number in it can go stale.
 
 :data:`DISCREPANCIES` lists each discrepancy of ``shared/reference/original-setup.md`` and
 the field that decides it; :func:`discrepancy_table` reads every scenario's choice from
 :data:`replication.scenarios.REGISTRY` and the agents' defaults from their configs.
-:func:`deviation_evidence` states what each field in which ``learnable`` differs from
-``paper`` does, from the ablation runs of notebook 05; :func:`timing_evidence` puts the
+:func:`deviation_evidence` states what each mechanism of ``gazebo`` (and each field in
+which ``learnable`` differs from ``paper``) does, from the ablation runs of notebook 05; :func:`timing_evidence` puts the
 random-policy episode lengths of :func:`replication.evidence.timing_table` beside the
 authors' log.
 """
@@ -19,7 +20,7 @@ import pandas as pd
 from replication import controllers, evidence, scenarios
 from replication.agents import DQNConfig, QLearningConfig
 from replication.analysis.display import fmt, summarise
-from replication.paper.experiments import ablation_label
+from replication.paper.experiments import ablations
 
 #: Every paper-vs-code discrepancy of ``shared/reference/original-setup.md``, and the field
 #: that decides it (``scenario.<field>``, ``agent.<field>`` or ``<module>.<NAME>``).
@@ -39,7 +40,8 @@ DISCREPANCIES: tuple[dict[str, str], ...] = (
     {
         "item": "length of one iteration",
         "paper": "not stated (ROS service latency)",
-        "code": "≈ 1 physics step (random-policy episode lengths of the log)",
+        "code": "≈ 1.7 physics steps, varying 0-5 (the pre-fill trace); the first reading of this "
+        "project took 1 step from the random-policy lengths alone",
         "field": "scenario.control_period",
     },
     {
@@ -57,14 +59,45 @@ DISCREPANCIES: tuple[dict[str, str], ...] = (
     {
         "item": "wheel torque",
         "paper": "not stated",
-        "code": "wheelTorque 10 N·m",
+        "code": "URDF <torque>10</torque>, a name the ROS 1 diff-drive plugin does not read; it "
+        "reads wheelTorque, default 5 N·m (gazebo_ros_diff_drive.cpp, kinetic-devel)",
         "field": "scenario.torque_limit",
+    },
+    {
+        "item": "a second drive plugin",
+        "paper": "not mentioned",
+        "code": "robot3.urdf.xacro loads gazebo_ros_planar_move on cmd_vel2 (never published): "
+        "every link's velocity set to zero before every physics step",
+        "field": "scenario.velocity_reset",
+    },
+    {
+        "item": "the diff-drive plugin's reset",
+        "paper": "not mentioned",
+        "code": "Reset() clears the stored command but not the joints' velocity targets; the "
+        "first update after a reset comes after 0.1 s",
+        "field": "scenario.targets_survive_reset",
+    },
+    {
+        "item": "physics steps per iteration",
+        "paper": "not stated",
+        "code": "0-5, about 1.7 on average, set by the unpause/pause service latency (counted "
+        "from the pre-fill trace)",
+        "field": "scenario.steps_per_iteration",
+    },
+    {
+        "item": "reset with physics paused",
+        "paper": "reset, wait 1 s, read",
+        "code": "every episode ends paused, so the reset, the wait and the first reading see no "
+        "physics step: the first reading is the previous episode's last (zero-reward episodes "
+        "after failures)",
+        "field": "scenario.stale_first_reading",
     },
     {
         "item": "initial state",
         "paper": "reset, wait 1 s",
-        "code": "Gazebo reset (upright); the 1 s wait is not modelled (with the URDF CoM the "
-        "robot leaves ±5° within 0.12 s, so the authors' wait must have been paused)",
+        "code": "Gazebo reset to the spawn pose (upright, z = 0: the wheels start 11 cm below "
+        "the floor and are pushed out, not modelled here); the 1 s wait ran with physics "
+        "paused except before the pre-fill and the first episode",
         "field": "scenario.init_tilt",
     },
     {
@@ -106,7 +139,8 @@ DISCREPANCIES: tuple[dict[str, str], ...] = (
     {
         "item": "replay / training",
         "paper": "random minibatch at the end of every episode",
-        "code": "deque 1000, 1000 random pre-fill steps, one fit of 100 per episode",
+        "code": "deque 1000, 1000 random pre-fill steps (never reset: the raw quaternion y is "
+        "compared with the scaled limit), one fit of 100 per episode",
         "field": "agent.memory",
     },
     {
@@ -165,28 +199,29 @@ def discrepancy_table() -> pd.DataFrame:
 def deviation_evidence(
     ablation: pd.DataFrame | None, base: str = "learnable", reference: str = "paper"
 ) -> pd.DataFrame:
-    """Per field in which ``base`` differs from ``reference``, and per learner: how the
-    runs fare with the deviation (``base``) and with it undone (the ablation variant).
+    """Per mechanism of ``base`` (a group of fields it sets differently from ``reference``,
+    :func:`replication.paper.experiments.ablations`) and per learner: how the runs fare
+    with it (``base``) and with it undone (the ablation variant).
 
     Args:
         ablation: :func:`replication.analysis.measures.run_summary` of the ablation's
-            runs (``variant`` and ``learner`` columns; notebook 05's, or 06's own).
+            runs (``variant`` and ``learner`` columns; notebook 05's).
 
     Returns:
-        One row per (field, learner): the two values of the field, and for each variant the
-        seeds that reached the cap, of how many, and the median first full episode.
+        One row per (mechanism, learner): the fields' values in both scenarios, and for
+        each variant the seeds that reached the cap, of how many, and the median first
+        full episode.
     """
-    start, ref = scenarios.get(base), scenarios.get(reference)
+    start = scenarios.get(base)
     rows = []
     have = ablation is not None and len(ablation) and "variant" in ablation
-    for field in scenarios.deviations(start, ref):
-        undone = ablation_label(base, field, reference)
+    for undone, over in list(ablations(base, reference).items())[1:]:
         for learner in dict.fromkeys(ablation["learner"]) if have else []:
             row = {
-                "deviation": field,
+                "mechanism": " + ".join(over),
                 "learner": learner,
-                f"`{base}`": fmt(getattr(start, field)),
-                f"`{reference}`": fmt(getattr(ref, field)),
+                f"`{base}`": ", ".join(fmt(getattr(start, f)) for f in over),
+                f"`{reference}`": ", ".join(fmt(v) for v in over.values()),
             }
             for name, variant in (("with it", base), ("undone", undone)):
                 sel = ablation[(ablation["variant"] == variant) & (ablation["learner"] == learner)]

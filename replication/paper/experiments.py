@@ -21,14 +21,23 @@ import pandas as pd
 from replication import controllers, parameters, paths, scenarios
 from replication import env as env_mod
 from replication.agents import STANDARD_DQN
-from replication.paper.settings import CLAIMED, FIG8_DQN, Setting
+from replication.analysis import measures
+from replication.paper.settings import (
+    CLAIMED,
+    FIG4_QLEARNING,
+    FIG8_DQN,
+    QLEARNING_WRITTEN_MAXIMUM,
+    Setting,
+)
 from replication.rollout import rollout
 from replication.runs import store
 from replication.runs.spec import RunSpec, grid
 from replication.runs.sweep import run_sweep
 
 #: The learners compared across scenarios (notebook 05): the best of each family at the
-#: paper's settings, and the DQN again with the standard options.
+#: paper's settings, and the DQN again with the standard options. The first two are also
+#: the learners of the ablations (:data:`ABLATION_LEARNERS`); the second is the
+#: configuration of the authors' notebook log (the match's DQN fingerprints).
 SCENARIO_LEARNERS: dict[str, tuple[str, dict[str, Any]]] = {
     "Q-learning (alpha 0.8, gamma 0.999)": ("qlearning", {"alpha": 0.8, "gamma": 0.999}),
     "DQN 40x40 (alpha 0.7, gamma 0.9)": ("dqn", {**FIG8_DQN.fields, "alpha": FIG8_DQN.alphas[0]}),
@@ -38,6 +47,19 @@ SCENARIO_LEARNERS: dict[str, tuple[str, dict[str, Any]]] = {
         "dqn",
         {**FIG8_DQN.fields, "alpha": FIG8_DQN.alphas[0], **STANDARD_DQN},
     ),
+}
+
+
+#: The paper's own learners: the ablation variants train these.
+ABLATION_LEARNERS = dict(list(SCENARIO_LEARNERS.items())[:2])
+#: The learner whose runs give a variant's DQN-log fingerprints (the authors' notebook's).
+LOG_LEARNER = list(SCENARIO_LEARNERS)[1]
+#: Per scenario, how its classical controllers run when it differs from how its learners
+#: are trained. The authors' controller nodes (``src/SelfBalance*.py``) were IMU callbacks:
+#: one command per IMU message, i.e. per physics step, with physics never paused; so in
+#: ``gazebo`` they get one physics step per iteration and no paused reset.
+CONTROLLER_OVERRIDES: dict[str, dict[str, Any]] = {
+    "gazebo": {"steps_per_iteration": (), "control_period": 1, "stale_first_reading": None},
 }
 
 
@@ -66,8 +88,12 @@ def specs(
 def paper_specs(
     scenario: str, seeds: Sequence[int], episodes: int, iterations: int | None
 ) -> list[RunSpec]:
-    """Every training run behind the report's claims (Figs. 4, 6, 7)."""
-    return [s for setting in CLAIMED for s in specs(setting, scenario, seeds, episodes, iterations)]
+    """Every training run behind the report's claims (Figs. 4, 6, 7), and Fig. 4's again at
+    the 200-iteration cap the paper writes as Q-learning's maximum."""
+    return [
+        *(s for setting in CLAIMED for s in specs(setting, scenario, seeds, episodes, iterations)),
+        *specs(FIG4_QLEARNING, scenario, seeds, episodes, QLEARNING_WRITTEN_MAXIMUM),
+    ]
 
 
 def trained_policies(runs: Sequence[RunSpec]) -> dict[int, Any]:
@@ -77,33 +103,38 @@ def trained_policies(runs: Sequence[RunSpec]) -> dict[int, Any]:
 
 # --- scenarios and the ablation of `learnable` -----------------------------------------------
 def ablations(base: str = "learnable", reference: str = "paper") -> dict[str, dict[str, Any]]:
-    """``base`` as is, then with each field in which it differs from ``reference`` set back.
+    """``base`` as is, then with each of its mechanisms set back to ``reference`` in turn.
+
+    A mechanism is a group of fields of :data:`replication.scenarios.ABLATIONS` (for
+    ``gazebo``: the velocity reset with its servo gain, the torque, the hold, ...), else
+    each field in which ``base`` differs from ``reference``.
 
     Returns:
         variant label -> scenario overrides of ``base``: ``{"learnable": {}, "learnable,
-        command_hold as paper": {"command_hold": 0.1}}`` for the registered scenarios
-        (one per field of :data:`replication.scenarios.LEARNABLE_DEVIATIONS`).
+        command_hold as paper": {"command_hold": 0.1}}``.
     """
     ref, start = scenarios.get(reference), scenarios.get(base)
+    groups = scenarios.ABLATIONS.get(base) or tuple((f,) for f in scenarios.deviations(start, ref))
     out: dict[str, dict[str, Any]] = {base: {}}
-    for name in scenarios.deviations(start, ref):
-        out[ablation_label(base, name, reference)] = {name: getattr(ref, name)}
+    for group in groups:
+        out[ablation_label(base, group, reference)] = {f: getattr(ref, f) for f in group}
     return out
 
 
-def ablation_label(base: str, field: str, reference: str = "paper") -> str:
-    """The variant label of ``base`` with ``field`` set back to ``reference``'s value."""
-    return f"{base}, {field} as {reference}"
+def ablation_label(base: str, fields: str | Sequence[str], reference: str = "paper") -> str:
+    """The variant label of ``base`` with ``fields`` set back to ``reference``'s values."""
+    names = "+".join([fields] if isinstance(fields, str) else fields)
+    return f"{base}, {names} as {reference}"
 
 
 def scenario_variants(
-    names: Sequence[str], with_ablations: bool = True, base: str = "learnable"
+    names: Sequence[str], bases: Sequence[str] = ("gazebo", "learnable")
 ) -> dict[str, tuple[str, dict[str, Any]]]:
     """Variant label -> (scenario, overrides): the named scenarios (empty: every registered
-    one), then ``base``'s ablations."""
+    one), then the ablation of each of ``bases``."""
     names = list(names) or list(scenarios.names())
     out: dict[str, tuple[str, dict[str, Any]]] = {n: (n, {}) for n in names}
-    if with_ablations:
+    for base in bases:
         for label, over in ablations(base).items():
             out[label] = (base, over)
     return out
@@ -115,19 +146,20 @@ def scenario_specs(
     episodes: int,
     iterations: int | None,
     learners: Mapping[str, tuple[str, dict[str, Any]]] | None = None,
-    with_ablations: bool = True,
-    base: str = "learnable",
+    bases: Sequence[str] = ("gazebo", "learnable"),
 ) -> list[tuple[RunSpec, str, str]]:
     """Every learner under every scenario variant, as ``(spec, learner, variant)``.
 
-    Two variants can be the same physics (e.g. ``learnable`` with its only deviation set
-    back *is* ``paper``): they share a run key and are trained once, but each keeps its
-    own rows and label in the table.
+    The registered scenarios get every learner of :data:`SCENARIO_LEARNERS`; the ablation
+    variants the paper's own learners (:data:`ABLATION_LEARNERS`), since the ablation asks
+    which mechanism makes the paper's results possible. Two variants can be the same
+    physics (e.g. ``learnable`` with its only deviation set back *is* ``paper``): they share
+    a run key and are trained once, but each keeps its own rows and label in the table.
     """
-    learners = SCENARIO_LEARNERS if learners is None else learners
     out: list[tuple[RunSpec, str, str]] = []
-    for variant, (scenario, over) in scenario_variants(names, with_ablations, base).items():
-        for learner, (kind, fields) in learners.items():
+    for variant, (scenario, over) in scenario_variants(names, bases).items():
+        chosen = learners or (ABLATION_LEARNERS if over else SCENARIO_LEARNERS)
+        for learner, (kind, fields) in chosen.items():
             runs = grid(
                 kind,
                 scenario=scenario,
@@ -146,14 +178,13 @@ def run_scenarios(
     seeds: Sequence[int],
     episodes: int,
     iterations: int | None,
-    with_ablations: bool = True,
-    base: str = "learnable",
+    bases: Sequence[str] = ("gazebo", "learnable"),
+    learners: Mapping[str, tuple[str, dict[str, Any]]] | None = None,
     **sweep_kwargs,
 ) -> pd.DataFrame:
-    """Notebook 05's runs: the tidy table with ``learner`` and ``variant`` columns first."""
-    triples = scenario_specs(
-        names, seeds, episodes, iterations, with_ablations=with_ablations, base=base
-    )
+    """Notebook 05's runs: the tidy table with ``learner`` and ``variant`` columns first
+    (``learners``: only these, else :func:`scenario_specs`' choice)."""
+    triples = scenario_specs(names, seeds, episodes, iterations, learners, bases)
     done = run_sweep([s for s, _, _ in triples], **sweep_kwargs)
     frames = []
     for spec, learner, variant in triples:  # one run may serve two variants: copy its rows
@@ -203,20 +234,21 @@ def controller_rollouts(
     """
     parameters.check(scenario=scenario, seeds=list(seeds))
     over = {} if iterations is None else {"max_iterations": int(iterations)}
-    e = env_mod.load(scenario, seed=0, **over)
-    base = controller_policies(e)
+    e = env_mod.load(scenario, seed=0, **over)  # the learners' world
+    e_ctrl = env_mod.load(scenario, seed=0, **over, **CONTROLLER_OVERRIDES.get(scenario, {}))
+    base = controller_policies(e_ctrl)
     frames = []
     record = set(seeds if record_seeds is None else record_seeds)
     for seed in seeds:
-        policies = list(base)
+        policies = [(p, e_ctrl) for p in base]
         if learned is not None and seed in learned:
-            policies.append(learned[seed])
-        for p in policies:
+            policies.append((learned[seed], e))
+        for p, world in policies:
             label = _controller_label(p)
             if recording is not None and seed in record:
-                t = recording.rollout(label, e, p, seed=int(seed))
+                t = recording.rollout(label, world, p, seed=int(seed))
             else:
-                t = rollout(e, p, seed=int(seed))
+                t = rollout(world, p, seed=int(seed))
             t = t.drop(columns=["q_values"], errors="ignore")
             t.insert(0, "seed", int(seed))
             t.insert(0, "controller", label)
@@ -232,17 +264,19 @@ def _controller_label(policy) -> str:
 
 
 def rollout_summary(rollouts: pd.DataFrame) -> pd.DataFrame:
-    """Per controller and seed: iterations held, whether it held to the cap, RMS pitch."""
+    """Per controller and seed: iterations held, whether it held to the cap, the largest
+    pitch and command, RMS pitch, and the time until the pitch stays within 1 degree."""
     g = rollouts.groupby(["controller", "seed"], sort=False)
     out = g.agg(
         iterations_held=("reward", "sum"),
         iterations=("iteration", "max"),
         truncated=("truncated", "any"),
-        rms_pitch_deg=("pitch_true_deg", lambda x: float((x**2).mean() ** 0.5)),
         max_abs_pitch_deg=("pitch_true_deg", lambda x: float(x.abs().max())),
         max_abs_command=("command_m_s", lambda x: float(x.abs().max())),
     ).reset_index()
     out["iterations_held"] = out["iterations_held"].astype(int)
+    out["rms_pitch_deg"] = [measures.rms_pitch(r)[0] for _, r in g]
+    out["settling_time_s"] = [measures.settling_time(r) for _, r in g]
     return out
 
 

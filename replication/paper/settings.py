@@ -16,6 +16,9 @@ from replication.agents import hidden_label
 EPISODES = 1500
 #: Iterations per episode at most, the maximum reward (Section IV: 2000).
 ITERATIONS = 2000
+#: Q-learning's "maximum possible accumulated rewards, 200" (tex line 74): perhaps the
+#: Q-learning runs were capped at 200 iterations; its claims are measured at this cap too.
+QLEARNING_WRITTEN_MAXIMUM = 200
 
 
 @dataclass(frozen=True)
@@ -66,8 +69,10 @@ DQN_RUN1 = Setting(
     (0.65, 0.7, 0.8),
     (20, 20),
 )
-#: Fig. 7: DQN run 2, 2 x 40 ReLU, gamma 0.9; "both curves" read as 0.7 (the authors'
-#: notebook) and 0.8.
+#: Fig. 7: DQN run 2, 2 x 40 ReLU, gamma 0.9. "Both curves" are read as alpha 0.7 and
+#: 0.8: the text changes the architecture right after saying that the rewards "with alpha
+#: values of 0.7 and 0.8 are very low" while 0.65 already reached 2000, so the two curves
+#: rerun are the two that failed; 0.7 is also the authors' notebook's value.
 DQN_RUN2 = Setting(
     "Fig. 7",
     "Rewards vs Episodes for New Architecture",

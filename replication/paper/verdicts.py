@@ -27,25 +27,44 @@ from replication.paper.settings import ITERATIONS
 
 
 def _select(table: pd.DataFrame, sel: Sequence[tuple[str, Any]]) -> pd.DataFrame:
+    """Rows where every column equals its value (a tuple: any of its values)."""
     mask = np.ones(len(table), dtype=bool)
     for col, val in sel:
         if col not in table.columns:
             return table.iloc[0:0]
         c = table[col]
-        if isinstance(val, float):
-            mask &= np.isclose(pd.to_numeric(c, errors="coerce").to_numpy(dtype=float), val)
+        options = val if isinstance(val, tuple) else (val,)
+        if all(isinstance(v, float) for v in options):
+            x = pd.to_numeric(c, errors="coerce").to_numpy(dtype=float)
+            mask &= np.logical_or.reduce([np.isclose(x, v) for v in options])
         else:
-            mask &= (c == val).to_numpy()
+            mask &= c.isin(options).to_numpy()
     return table[mask]
 
 
-def _per_seed(rows: pd.DataFrame, claim: Claim, source: str) -> dict[int, tuple[float, bool]]:
-    fn = MEASURES[claim.measure][0]
-    out: dict[int, tuple[float, bool]] = {}
+def _per_seed(
+    rows: pd.DataFrame, measure: str, args: tuple, source: str
+) -> dict[int, tuple[float, bool]]:
+    """Seed -> (value, censored): the measure of each run (or rollout); a seed with several
+    selected runs (a claim over several alphas) gets their mean, censored if any is."""
+    fn = MEASURES[measure][0]
+    found: dict[int, list[tuple[float, bool]]] = {}
     key = "key" if source == "training" and "key" in rows.columns else "seed"
     for _, run in rows.groupby(key, sort=False):
-        out[int(run["seed"].iloc[0])] = fn(run, *claim.args)
-    return out
+        found.setdefault(int(run["seed"].iloc[0]), []).append(fn(run, *args))
+    return {
+        seed: (float(np.mean([v for v, _ in vals])), any(c for _, c in vals))
+        for seed, vals in found.items()
+    }
+
+
+def _values(data, claim: Claim, rows, measure: str) -> dict[int, tuple[float, bool]]:
+    """Per seed: the claim's measure, or its difference against the comparison."""
+    a = _per_seed(rows, measure, claim.args, claim.source)
+    if claim.compare is None:
+        return dict(sorted(a.items()))
+    b = _per_seed(_select(data, claim.compare), measure, claim.args, claim.source)
+    return {s: (a[s][0] - b[s][0], a[s][1] or b[s][1]) for s in sorted(set(a) & set(b))}
 
 
 def evaluate_claim(
@@ -54,9 +73,16 @@ def evaluate_claim(
     rollouts: pd.DataFrame | None,
     min_seeds: int = MIN_SEEDS,
     n_boot: int = N_BOOT,
+    iterations: int = ITERATIONS,
 ) -> dict[str, Any]:
-    """One row of the claims table (see the module docstring for the rule)."""
+    """One row of the claims table (see the module docstring for the rule).
+
+    ``iterations`` is the replication's iteration cap: a training claim measures the runs
+    of that cap, or of its own :attr:`Claim.cap`.
+    """
     data = training if claim.source == "training" else rollouts
+    if claim.source == "training" and data is not None and "max_iterations" in data.columns:
+        data = data[data["max_iterations"] == (claim.cap or iterations)]
     empty = {
         "id": claim.id,
         "figure": claim.figure,
@@ -77,13 +103,12 @@ def evaluate_claim(
             "reason": "no data",
         }
     rows = _select(data, claim.select)
-    a = _per_seed(rows, claim, claim.source)
-    if claim.compare is not None:
-        b = _per_seed(_select(data, claim.compare), claim, claim.source)
-        seeds = sorted(set(a) & set(b))
-        values = {s: (a[s][0] - b[s][0], a[s][1] or b[s][1]) for s in seeds}
-    else:
-        values = dict(sorted(a.items()))
+    values = _values(data, claim, rows, claim.measure)
+    target, tie = claim.target, ""
+    if claim.tiebreak is not None and values and all(v == 0.0 for v, _ in values.values()):
+        measure, target = claim.tiebreak
+        values = _values(data, claim, rows, measure)
+        tie = f"every seed tied: judged on {MEASURES[measure][1]}; "
     finite_or_inf = [v for v, _ in values.values() if not math.isnan(v)]
     mean, lo, hi = bootstrap(finite_or_inf, n_boot=n_boot)
     cap = (
@@ -91,7 +116,7 @@ def evaluate_claim(
         if "max_iterations" in rows.columns and len(rows)
         else ITERATIONS
     )
-    target = claim.target.scaled(cap / ITERATIONS) if claim.scale_with_cap else claim.target
+    target = target.scaled(cap / ITERATIONS) if claim.scale_with_cap else target
     episodes_run = (
         int(rows.groupby("seed")["episode"].max().min()) + 1
         if "episode" in rows.columns and len(rows)
@@ -122,7 +147,7 @@ def evaluate_claim(
         "episodes": episodes_run if claim.source == "training" else None,
         "cap": cap,
         "verdict": v,
-        "reason": why,
+        "reason": tie + why,
     }
 
 
@@ -132,6 +157,9 @@ def evaluate_claims(
     claims: Sequence[Claim] = CLAIMS,
     min_seeds: int = MIN_SEEDS,
     n_boot: int = N_BOOT,
+    iterations: int = ITERATIONS,
 ) -> pd.DataFrame:
-    """The claims table: one row per claim."""
-    return pd.DataFrame([evaluate_claim(c, training, rollouts, min_seeds, n_boot) for c in claims])
+    """The claims table: one row per claim (``iterations``: the replication's cap)."""
+    return pd.DataFrame(
+        [evaluate_claim(c, training, rollouts, min_seeds, n_boot, iterations) for c in claims]
+    )

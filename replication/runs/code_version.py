@@ -1,7 +1,7 @@
 """The code part of a run's key: a hash of the behaviour of the modules that decide a run's
 numbers, not of their prose.
 
-A run's numbers are decided by the robot model, the scenarios, the task, the learners and
+A run's numbers are decided by the robot model, the scenarios, the Gazebo world, the task, the learners and
 the training loop (:data:`CODE_MODULES`). The hash is taken over each module's syntax tree
 with its prose removed -- docstrings (of modules, classes, functions and attributes: any
 statement that is a bare string) and the ``description=`` text of a scenario -- so that
@@ -21,7 +21,7 @@ from collections.abc import Mapping
 from pathlib import Path
 
 #: The package modules whose code decides what a run computes (physics, task, learners, loop).
-CODE_MODULES: tuple[str, ...] = ("model", "scenarios", "env", "agents", "train")
+CODE_MODULES: tuple[str, ...] = ("model", "scenarios", "gazebo", "env", "agents", "train")
 #: Package modules imported by :data:`CODE_MODULES` that cannot change a run's numbers.
 NUMBER_NEUTRAL: tuple[str, ...] = ("validation",)
 #: Keyword arguments whose string values are prose (a scenario's one-line description).

@@ -12,22 +12,24 @@
 # ---
 
 # %% [markdown]
-# # 06 · The replication report
+# # 07 · The replication report
 #
 # Every claim of the paper (and of the authors' notebook log) is measured over seeds and
 # given a verdict by the rule in `replication.analysis.stats` (tested in
-# `tests/test_report.py`). The runs come from the run store that notebooks 02–05 filled,
-# the controllers' rollouts from the files notebook 04 wrote (`data/04_rollouts_*.parquet`);
-# whatever is missing is computed here, so this notebook can also run on its own. Writes
-# `results/REPORT.md` and a Rerun recording of the learning curve of every stored run of
-# these settings.
+# `tests/test_report.py`), in every scenario of `claim_scenarios`. The runs come from the
+# run store that notebooks 02–05 filled, the controllers' rollouts from the files notebook
+# 04 wrote (`data/04_rollouts_*.parquet`), the match to the authors' output from notebook
+# 06 (`data/06_match_values.parquet`); whatever is missing is computed here, so this
+# notebook can also run on its own. Writes `results/REPORT.md` and a Rerun recording of
+# the learning curve of every stored run of these settings.
 
 # %% tags=["parameters"]
-scenario: str = "learnable"  # headline scenario (measured first; added to claim_scenarios)
+scenario: str = "gazebo"  # headline scenario (measured first; added to claim_scenarios)
 seeds: list = [0, 1, 2, 3, 4]  # seeds per configuration
 episodes: int = 1500  # training episodes per run (paper: 1500)
 iterations: int = 2000  # iteration cap per episode -> scenario max_iterations (paper: 2000)
-claim_scenarios: list = ["paper", "original-code", "learnable"]  # every claim is measured in each
+claim_scenarios: list = ["gazebo", "paper", "original-code", "learnable"]  # claims measured in each
+ablation_bases: list = ["gazebo", "learnable"]  # the ablations whose effects the report states
 min_seed_count: int = 3  # fewer seeds than this make every verdict inconclusive
 
 # %%
@@ -37,7 +39,7 @@ from IPython.display import Markdown, display
 from replication import evidence, parameters, paths, recording
 from replication.analysis import measures
 from replication.outputs import provenance, report
-from replication.paper import experiments, verdicts
+from replication.paper import experiments, match, verdicts
 from replication.runs import store, sweep
 
 parameters.check(
@@ -46,6 +48,7 @@ parameters.check(
     episodes=episodes,
     iterations=iterations,
     claim_scenarios=claim_scenarios,
+    ablation_bases=ablation_bases,
     min_seed_count=min_seed_count,
 )
 measured_in = claim_scenarios if scenario in claim_scenarios else [scenario, *claim_scenarios]
@@ -58,23 +61,32 @@ claim_tables, training_tables, controller_tables = [], [], []
 for sc in measured_in:
     training = sweep.run_sweep(experiments.paper_specs(sc, seeds, episodes, iterations))
     rollouts = experiments.fig8_rollouts(sc, seeds, episodes, iterations)
-    claim_tables.append(verdicts.evaluate_claims(training, rollouts, min_seeds=min_seed_count))
+    claim_tables.append(
+        verdicts.evaluate_claims(
+            training, rollouts, min_seeds=min_seed_count, iterations=iterations
+        )
+    )
     training_tables.append(training)
     controller_tables.append(experiments.rollout_summary(rollouts).assign(scenario=sc))
 training = pd.concat(training_tables, ignore_index=True)
 controllers = pd.concat(controller_tables, ignore_index=True)
-# The evidence for `learnable`'s deviations (05's ablation runs) and for the timing.
-ablation = measures.run_summary(
-    experiments.run_scenarios(["learnable"], seeds, episodes, iterations, base="learnable")
-)
+# The evidence for each ablated scenario's mechanisms (05's runs) and for the timing.
+ablations = {
+    base: measures.run_summary(
+        experiments.run_scenarios([base], seeds, episodes, iterations, bases=[base])
+    )
+    for base in ablation_bases
+}
 timing = evidence.timing_table()
+# The match to the authors' output (06's, for every registered scenario and gazebo's ablation).
+match_table = match.match_table(match.match_values([], ["gazebo"], seeds, episodes, iterations))
 
 # %% [markdown]
 # ## Claims and verdicts
 
 # %%
 claims = pd.concat(claim_tables, ignore_index=True)
-claims.to_csv(paths.data() / "06_claims.csv", index=False)
+claims.to_csv(paths.data() / "07_claims.csv", index=False)
 claims[
     ["id", "scenario", "figure", "target", "mean", "ci_lo", "ci_hi", "n_seeds", "verdict", "reason"]
 ]
@@ -98,8 +110,9 @@ text = report.build(
     prov=prov,
     figures=sorted(paths.figures().glob("*.png")),
     min_seeds=min_seed_count,
-    ablation=ablation,
+    ablations=ablations,
     timing=timing,
+    match_table=match_table,
 )
 report_path = report.write(text)
 display(Markdown(text))
