@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass, field
+from typing import Any
 
 from replication import model
 from replication.validation import (
@@ -323,23 +324,24 @@ def deviations(scenario: Scenario, reference: Scenario) -> tuple[str, ...]:
 #: sets each back in turn; the report states, from those runs, what each one does).
 LEARNABLE_DEVIATIONS: tuple[str, ...] = deviations(LEARNABLE, PAPER)
 
-#: The mechanisms of ``gazebo``, each a group of fields set back to ``paper`` 's values
-#: together in its ablation (the velocity reset takes the servo gain with it: the high
-#: gain is only stable when every step starts from rest).
-GAZEBO_MECHANISMS: tuple[tuple[str, ...], ...] = (
-    ("velocity_reset", "servo_gain"),
-    ("torque_limit",),
-    ("command_hold",),
-    ("targets_survive_reset",),
-    ("steps_per_iteration",),
-    ("stale_first_reading",),
-    ("pitch_reading", "pitch_limit"),
-    ("init_tilt",),
-)
-#: Per scenario with an ablation: the groups of fields its ablation undoes in turn.
-ABLATIONS: dict[str, tuple[tuple[str, ...], ...]] = {
-    "learnable": tuple((f,) for f in LEARNABLE_DEVIATIONS),
+#: The mechanisms of ``gazebo``, each with the fields that turn it off -- the value a world
+#: without it has -- undone in turn in its ablation (notebook 05). The velocity reset takes
+#: the servo gain with it: the high gain is only stable when every step starts from rest.
+GAZEBO_MECHANISMS: dict[str, dict[str, Any]] = {
+    "no velocity reset": {"velocity_reset": False, "servo_gain": model.DEFAULT_SERVO_GAIN},
+    "10 N m": {"torque_limit": model.WHEEL_TORQUE_LIMIT},  # the URDF's <torque>10</torque>
+    "no command hold": {"command_hold": 0.0},
+    "targets reset": {"targets_survive_reset": False},
+    "1 step per iteration": {"steps_per_iteration": ()},
+    "fresh first reading": {"stale_first_reading": None},
+    "true pitch, 5 deg": {"pitch_reading": "true", "pitch_limit": 5.0},
+    "1 deg initial tilt": {"init_tilt": PAPER.init_tilt},
+}
+#: Per ablated scenario: mechanism label -> the overrides that undo it (``learnable``: each
+#: of its deviations from ``paper`` set back).
+ABLATIONS: dict[str, dict[str, dict[str, Any]]] = {
     "gazebo": GAZEBO_MECHANISMS,
+    "learnable": {f"{f} as paper": {f: getattr(PAPER, f)} for f in LEARNABLE_DEVIATIONS},
 }
 
 

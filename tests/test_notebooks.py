@@ -201,8 +201,8 @@ def test_notebook_executes_and_writes_its_outputs(name, results):
     if name == "07_report":
         body = (results / "REPORT.md").read_text()
         assert "| Q1 | Fig. 4 |" in body and "episodes = `3`" in body
-        assert "| command_hold |" in body  # the deviation, measured in these runs
-        assert "| velocity_reset + servo_gain |" in body  # gazebo's mechanisms
+        assert "| command_hold as paper |" in body  # the deviation, measured in these runs
+        assert "| no velocity reset |" in body  # gazebo's mechanisms
         assert "## Match to the authors' output" in body
         claims = pd.read_csv(results / "data/07_claims.csv")
         assert set(claims["verdict"]) == {"inconclusive"}  # one seed decides nothing

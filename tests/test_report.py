@@ -333,7 +333,7 @@ def test_report_markdown(training, rollouts, tmp_path):
 def test_the_deviations_of_learnable_are_stated_from_the_ablation_runs(training, rollouts):
     ablation = pd.DataFrame(
         {
-            "variant": ["learnable", "learnable, command_hold as paper"],
+            "variant": ["learnable", "learnable, command_hold as paper"],  # ABLATIONS' label
             "learner": ["Q-learning", "Q-learning"],
             "seeds": [5, 5],
             "reached_cap": [5, 0],
@@ -341,7 +341,7 @@ def test_the_deviations_of_learnable_are_stated_from_the_ablation_runs(training,
         }
     )
     dev = discrepancies.deviation_evidence(ablation).iloc[0]
-    assert dev["mechanism"] == "command_hold" and dev["`paper`"] == "0.1"
+    assert dev["mechanism undone"] == "command_hold as paper" and dev["undone"] == "0.1"
     assert dev["with it: reached the cap"] == "5/5" and dev["undone: reached the cap"] == "0/5"
     timing = pd.DataFrame(
         {"scenario": ["paper"], "control_period": [1], "median": [12.0], "max": [30]}
@@ -349,7 +349,10 @@ def test_the_deviations_of_learnable_are_stated_from_the_ablation_runs(training,
     )
     claims = verdicts.evaluate_claims(training, rollouts, n_boot=200, iterations=CAP)
     body = report.build(claims, ablations={"learnable": ablation}, timing=timing)
-    assert "| command_hold | Q-learning | 0 | 0.1 | 5/5 | 99 | 0/5 | never |" in body
+    assert (
+        "| command_hold as paper | Q-learning | command_hold | 0 | 0.1 | 5/5 | 99 | 0/5 | never |"
+        in body
+    )
     assert "28-215" in body and "| paper | 1 | 12 | False |" in body
     # Without runs, no number is claimed.
     assert "(no ablation runs given)" in report.build(claims, ablations={"learnable": None})

@@ -372,11 +372,10 @@ def _evidence(ablations: Mapping[str, pd.DataFrame], timing: pd.DataFrame | None
     ``learnable``, and the random-policy timing, as lines."""
     out = []
     for base, summary in ablations.items():
-        groups = scenarios.ABLATIONS.get(base, ())
-        names = "; ".join(" + ".join(f"`{f}`" for f in g) for g in groups) or "none"
+        names = "; ".join(scenarios.ABLATIONS.get(base, {})) or "none"
         out += [
-            f"**Ablation of `{base}`** (each set back to `paper`'s value in turn, notebook 05): "
-            f"{names}. The runs of these settings, with it and undone:",
+            f"**Ablation of `{base}`** (each mechanism undone in turn, notebook 05): {names}. "
+            "The runs of these settings, with it and undone:",
             "",
         ]
         dev = discrepancies.deviation_evidence(summary, base)

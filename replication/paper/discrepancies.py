@@ -20,7 +20,6 @@ import pandas as pd
 from replication import controllers, evidence, scenarios
 from replication.agents import DQNConfig, QLearningConfig
 from replication.analysis.display import fmt, summarise
-from replication.paper.experiments import ablations
 
 #: Every paper-vs-code discrepancy of ``shared/reference/original-setup.md``, and the field
 #: that decides it (``scenario.<field>``, ``agent.<field>`` or ``<module>.<NAME>``).
@@ -196,32 +195,31 @@ def discrepancy_table() -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-def deviation_evidence(
-    ablation: pd.DataFrame | None, base: str = "learnable", reference: str = "paper"
-) -> pd.DataFrame:
-    """Per mechanism of ``base`` (a group of fields it sets differently from ``reference``,
-    :func:`replication.paper.experiments.ablations`) and per learner: how the runs fare
-    with it (``base``) and with it undone (the ablation variant).
+def deviation_evidence(ablation: pd.DataFrame | None, base: str = "learnable") -> pd.DataFrame:
+    """Per mechanism of ``base`` (:data:`replication.scenarios.ABLATIONS`) and per learner:
+    how the runs fare with it (``base``) and with it undone (the ablation variant).
 
     Args:
         ablation: :func:`replication.analysis.measures.run_summary` of the ablation's
             runs (``variant`` and ``learner`` columns; notebook 05's).
 
     Returns:
-        One row per (mechanism, learner): the fields' values in both scenarios, and for
+        One row per (mechanism, learner): the fields' values with it and undone, and for
         each variant the seeds that reached the cap, of how many, and the median first
         full episode.
     """
     start = scenarios.get(base)
     rows = []
     have = ablation is not None and len(ablation) and "variant" in ablation
-    for undone, over in list(ablations(base, reference).items())[1:]:
+    for label, over in scenarios.ABLATIONS[base].items():
+        undone = f"{base}, {label}"
         for learner in dict.fromkeys(ablation["learner"]) if have else []:
             row = {
-                "mechanism": " + ".join(over),
+                "mechanism undone": label,
                 "learner": learner,
-                f"`{base}`": ", ".join(fmt(getattr(start, f)) for f in over),
-                f"`{reference}`": ", ".join(fmt(v) for v in over.values()),
+                "fields": ", ".join(over),
+                "with it": ", ".join(fmt(getattr(start, f)) for f in over),
+                "undone": ", ".join(fmt(v) for v in over.values()),
             }
             for name, variant in (("with it", base), ("undone", undone)):
                 sel = ablation[(ablation["variant"] == variant) & (ablation["learner"] == learner)]

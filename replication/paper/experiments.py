@@ -102,29 +102,18 @@ def trained_policies(runs: Sequence[RunSpec]) -> dict[int, Any]:
 
 
 # --- scenarios and the ablation of `learnable` -----------------------------------------------
-def ablations(base: str = "learnable", reference: str = "paper") -> dict[str, dict[str, Any]]:
-    """``base`` as is, then with each of its mechanisms set back to ``reference`` in turn.
-
-    A mechanism is a group of fields of :data:`replication.scenarios.ABLATIONS` (for
-    ``gazebo``: the velocity reset with its servo gain, the torque, the hold, ...), else
-    each field in which ``base`` differs from ``reference``.
+def ablations(base: str = "learnable") -> dict[str, dict[str, Any]]:
+    """``base`` as is, then with each of its mechanisms undone in turn
+    (:data:`replication.scenarios.ABLATIONS`).
 
     Returns:
-        variant label -> scenario overrides of ``base``: ``{"learnable": {}, "learnable,
-        command_hold as paper": {"command_hold": 0.1}}``.
+        variant label -> scenario overrides of ``base``: ``{"gazebo": {}, "gazebo, no
+        velocity reset": {"velocity_reset": False, "servo_gain": 0.1}, ...}``.
     """
-    ref, start = scenarios.get(reference), scenarios.get(base)
-    groups = scenarios.ABLATIONS.get(base) or tuple((f,) for f in scenarios.deviations(start, ref))
     out: dict[str, dict[str, Any]] = {base: {}}
-    for group in groups:
-        out[ablation_label(base, group, reference)] = {f: getattr(ref, f) for f in group}
+    for label, over in scenarios.ABLATIONS[base].items():
+        out[f"{base}, {label}"] = dict(over)
     return out
-
-
-def ablation_label(base: str, fields: str | Sequence[str], reference: str = "paper") -> str:
-    """The variant label of ``base`` with ``fields`` set back to ``reference``'s values."""
-    names = "+".join([fields] if isinstance(fields, str) else fields)
-    return f"{base}, {names} as {reference}"
 
 
 def scenario_variants(
