@@ -115,7 +115,7 @@ def test_a_bad_spec_cannot_be_made_and_run_sweep_checks_its_list_first(tmp_path)
         ({"alpha": 0.0}, "parameter 'alpha' is 0.0"),
         ({"seeds": []}, "parameter 'seeds' is []"),
         ({"seeds": [0, 0]}, "distinct"),
-        ({"scenario": "gazebo"}, "parameter 'scenario' is 'gazebo'"),
+        ({"scenario": "no-such"}, "parameter 'scenario' is 'no-such'"),
         ({"compared_scenarios": ["paper", "x"]}, "bad: 'x'"),
         ({"episodes": 0}, "parameter 'episodes' is 0"),
         ({"run1_hidden": [20, 0]}, "parameter 'run1_hidden'"),
@@ -142,7 +142,7 @@ def test_check_parameters_accepts_the_notebook_defaults():
         "run1_hidden": [20, 20],
         "moving_average": 0,
         "compared_scenarios": [],
-        "with_ablations": True,
+        "ablation_bases": ["gazebo", "learnable"],
         "camera_every": 0,
     }
     assert parameters.check(**ok) == ok
