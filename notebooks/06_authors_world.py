@@ -82,7 +82,7 @@ table.pivot_table(
 traces = {"authors (cell 23)": evidence.authors_prefill_qy()}
 for sc in dict.fromkeys([scenario, "paper"]):
     traces[f"{sc}, seed {seeds[0]}"] = evidence.simulate_prefill(sc, seeds[0])
-fig, data = figures.prefill_traces(traces)
+fig, data = figures.prefill_traces(traces, evidence.authors_fingerprints()["quantum"])
 figures.show(fig, "fig_authors_prefill", data)
 
 # %% [markdown]

@@ -665,28 +665,34 @@ def pitch_response(
 # ======================================================================================
 # The authors' world: their printed output beside a scenario's
 # ======================================================================================
-def prefill_traces(traces: Mapping[str, np.ndarray]) -> tuple[plt.Figure, pd.DataFrame]:
+def prefill_traces(
+    traces: Mapping[str, np.ndarray], quantum: float
+) -> tuple[plt.Figure, pd.DataFrame]:
     """The 1000-iteration random walk without reset: the authors' and each scenario's.
 
     Top: the true pitch (from quaternion y) against the iteration. Bottom: each
-    transition's change of quaternion y (the whole-step quanta show as bands).
+    transition's change of quaternion y in units of ``quantum`` (the authors' per-step
+    change): whole-step quanta show as bands at 1, 2, 3; a free robot's changes leave the
+    scale (clipped at +-6).
 
     Args:
         traces: label -> quaternion-y readings (before the first transition, then after
             each), the authors' first.
+        quantum: the unit of the bottom panel (:func:`replication.evidence.quantum` of the
+            authors' trace).
     """
     setup()
     labels = list(traces)
     palette = dict(zip(labels, sns.color_palette("deep", len(labels)), strict=True))
-    fig, (top, bottom) = plt.subplots(2, 1, figsize=(7.2, 5.4), sharex=True)
+    fig, (top, bottom) = plt.subplots(2, 1, figsize=(7.2, 5.6), sharex=True)
     rows = []
     for label in labels:
         qy = np.asarray(traces[label], dtype=float)
         deg = np.degrees(2.0 * np.arcsin(np.clip(qy, -1.0, 1.0)))
         it = np.arange(len(qy))
         top.plot(it, deg, color=palette[label], lw=1.0, label=label)
-        change = np.diff(qy)
-        bottom.plot(it[1:], change, ".", color=palette[label], ms=1.6, alpha=0.7)
+        steps = np.diff(qy) / quantum
+        bottom.plot(it[1:], np.clip(steps, -6, 6), ".", color=palette[label], ms=1.8, alpha=0.7)
         rows.append(
             pd.DataFrame(
                 {
@@ -694,14 +700,17 @@ def prefill_traces(traces: Mapping[str, np.ndarray]) -> tuple[plt.Figure, pd.Dat
                     "iteration": it,
                     "qy": qy,
                     "pitch_deg": deg,
-                    "change": np.r_[np.nan, change],
+                    "steps": np.r_[np.nan, steps],
                 }
             )
         )
+    for k in range(-3, 4):
+        bottom.axhline(k, color="0.85", lw=0.6, zorder=0)
     top.set_ylabel("True pitch (°)")
     top.set_title("A 1000-iteration random walk without reset (the notebook's pre-fill)")
     top.legend(fontsize=7, frameon=True)
-    bottom.set_ylabel("Change of quaternion y\nper iteration")
+    bottom.set_ylim(-6.5, 6.5)
+    bottom.set_ylabel(f"Change per iteration,\nin steps of {quantum:.3g} (clipped at ±6)")
     bottom.set_xlabel("Iteration")
     fig.tight_layout()
     return fig, pd.concat(rows, ignore_index=True)
