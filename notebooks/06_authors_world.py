@@ -94,5 +94,6 @@ log_learner = {experiments.LOG_LEARNER: experiments.SCENARIO_LEARNERS[experiment
 headline = experiments.run_scenarios([scenario], seeds, episodes, iterations, (), log_learner)
 for seed, lengths in match.log_lengths(headline).items():
     logs[f"{scenario}, seed {seed}"] = lengths
-fig, data = figures.episode_logs(logs, episodes=drawn_episodes, cap=iterations)
+caps = {label: iterations for label in logs} | {"authors (cell 28)": authors.NOTEBOOK_ITERATIONS}
+fig, data = figures.episode_logs(logs, episodes=drawn_episodes, cap=caps)
 figures.show(fig, "fig_authors_log", data)

@@ -717,7 +717,7 @@ def prefill_traces(
 
 
 def episode_logs(
-    logs: Mapping[str, np.ndarray], episodes: int = 120, cap: int = 2000
+    logs: Mapping[str, np.ndarray], episodes: int = 120, cap: int | Mapping[str, int] = 2000
 ) -> tuple[plt.Figure, pd.DataFrame]:
     """The first episodes of DQN training logs: the authors' and each seed's of a scenario.
 
@@ -727,7 +727,7 @@ def episode_logs(
     Args:
         logs: label -> episode lengths in order (a zero-reward episode has length 1).
         episodes: how many first episodes to draw.
-        cap: the iteration cap.
+        cap: the iteration cap, or label -> each log's cap.
     """
     setup()
     labels = list(logs)
@@ -736,15 +736,16 @@ def episode_logs(
     )
     rows = []
     for ax, label in zip(axes[:, 0], labels, strict=True):
+        top = cap[label] if isinstance(cap, Mapping) else cap
         n = np.asarray(logs[label], dtype=float)[:episodes]
         ep = np.arange(len(n))
         zero = n <= 1
         ax.bar(ep[~zero], n[~zero], width=0.9, color="#4c72b0")
-        ax.plot(ep[zero], np.full(zero.sum(), -0.08 * cap), "|", color="#c44e52", ms=5)
-        ax.axhline(cap, color="0.35", ls="--", lw=0.7)
-        ax.set_ylim(-0.15 * cap, 1.08 * cap)
+        ax.plot(ep[zero], np.full(zero.sum(), -0.08 * top), "|", color="#c44e52", ms=5)
+        ax.axhline(top, color="0.35", ls="--", lw=0.7)
+        ax.set_ylim(-0.15 * top, 1.08 * top)
         ax.set_ylabel(label, fontsize=7, rotation=0, ha="right", va="center")
-        ax.set_yticks([0, cap])
+        ax.set_yticks([0, top])
         rows.append(pd.DataFrame({"log": label, "episode": ep, "length": n, "zero": zero}))
     axes[-1, 0].set_xlabel("Episode (red ticks: zero-reward episodes)")
     fig.suptitle("Episode lengths of the authors' DQN configuration (2×40 ReLU, γ 0.9, α 0.7)")
