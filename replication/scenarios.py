@@ -128,7 +128,9 @@ class Scenario:
     ``UpdateChild`` with ``t - last_update_time_ > update_period_`` -- the step starting at
     ``command_hold + 1 step`` -- which applies the newest command. Updates are checked at
     the start of every physics step. False: the first command of an episode acts at once
-    and the hold clock restarts at 0."""
+    and the hold clock restarts at 0. (Not established from source here: whether Gazebo's
+    own joint reset, ``ODEJoint::Reset`` calling ``dJointReset``, clears ODE's motor
+    velocity parameter; the ablation "targets reset" measures what it would change.)"""
     stale_first_reading: float | None = None
     """None: the first reading of an episode is the reset state. A number p: the reset
     happened with physics paused, as in the authors' loop (cell 28 calls ``pause`` before
