@@ -300,11 +300,76 @@ class QLearningAgent:
     def run_episode(self, e, episode: int, episodes: int) -> tuple[int, bool, bool]:
         """One training episode on environment ``e``; returns (length, terminated, truncated).
 
-        The loop is written for speed (local bindings, random numbers drawn in chunks by
-        :class:`RandomActions`, the policy table instead of an arg-max per step, the pitch
-        bin inlined) and is equivalent to calling :meth:`update` step by step
-        (``tests/test_agents.py`` checks it).
+        The loop is written for speed and is equivalent to calling :meth:`update` step by
+        step (``tests/test_agents.py`` checks it). Where the time went
+        (``bench/train_speed.py``, profiled with the physics stubbed out): a method call
+        per iteration for the random draw, the pitch bin's floor division, and branches
+        on configuration that never change within a run. So: the draws of
+        :class:`RandomActions` are inlined (same chunks, same order), the configuration's
+        branches are taken once per episode (:meth:`_episode_pitch_only` is the paper's
+        state, pitch bins only, with Watkins' rule), and the bin is ``int()`` of the
+        scaled reading (truncation and floor agree once negatives are clamped to bin 0).
         """
+        if self.disc.n_rate == 1 and self.cfg.update_rule == "watkins":
+            return self._episode_pitch_only(e, episode, episodes)
+        return self._episode_general(e, episode, episodes)
+
+    def _episode_pitch_only(self, e, episode: int, episodes: int) -> tuple[int, bool, bool]:
+        """:meth:`run_episode` for the paper's state (pitch bins) and Watkins' rule."""
+        cfg = self.cfg
+        n = e.scenario.max_iterations
+        ex = cfg.exploration
+        eps = ex.episode_start(episode, episodes, self.epsilon)
+        shrink = ex.per_random_action
+        rng, n_a, chunk = self.rng, len(cfg.actions), RANDOM_CHUNK
+        q, pi, V = self.q, self.pi, cfg.actions
+        alpha, gamma, pen, target = cfg.alpha, cfg.gamma, cfg.penalty, self.target
+        disc = self.disc
+        lo, inv_w, top = disc.lo, disc.inv_width, disc.n_pitch - 1
+        advance = e.advance
+        x = e.reset_reading()
+        s = disc.pitch_bin(x)
+        terminated = truncated = False
+        u = ra = ()
+        k = chunk
+        for length in range(1, n + 1):
+            if k == chunk:  # RandomActions.pick, inlined
+                u = rng.random(chunk).tolist()
+                ra = rng.integers(0, n_a, chunk).tolist()
+                k = 0
+            if u[k] <= eps:
+                eps *= shrink
+                a = ra[k]
+            else:
+                a = pi[s]
+            k += 1
+            x, out, truncated = advance(V[a])
+            row = q[s]
+            old = row[a]
+            if out:
+                terminated = True
+                if length - 1 <= target:  # the total reward so far: 1 per iteration inside
+                    row[a] = old + alpha * (pen - old)
+                    self._repair_policy(s, a, old)
+                break
+            s2 = int((x - lo) * inv_w)  # Discretiser.pitch_bin, inlined
+            s2 = 0 if s2 < 0 else (top if s2 > top else s2)
+            new = old + alpha * (1.0 + gamma * q[s2][pi[s2]] - old)
+            row[a] = new
+            best = pi[s]
+            if a == best:
+                if new < old:
+                    self._repair_policy(s, a, old)
+            elif new > row[best]:
+                pi[s] = a
+            s = s2
+            if truncated:
+                break
+        self.epsilon = eps
+        return length, terminated, truncated
+
+    def _episode_general(self, e, episode: int, episodes: int) -> tuple[int, bool, bool]:
+        """:meth:`run_episode` for any state (pitch-rate bins) and either update rule."""
         cfg = self.cfg
         n = e.scenario.max_iterations
         explore = RandomActions.for_episode(cfg, self.rng, self.epsilon, episode, episodes)

@@ -143,6 +143,18 @@ def test_long_episode_with_revisits_and_truncation_equals_step_by_step(rate_edge
     assert fast.q == slow.q and fast.pi == slow.pi
 
 
+def test_the_fast_pitch_only_loop_equals_the_general_loop():
+    # the paper's state and Watkins' rule take the specialised loop; the general one is
+    # the reference (same draws, same updates, bit for bit) on the real environment
+    from replication import env as env_mod
+
+    fast, slow = qagent(alpha=0.7), qagent(alpha=0.7)
+    e1, e2 = (env_mod.load("learnable", seed=3, max_iterations=300) for _ in range(2))
+    for ep in range(40):
+        assert fast._episode_pitch_only(e1, ep, 40) == slow._episode_general(e2, ep, 40)
+    assert fast.q == slow.q and fast.pi == slow.pi and fast.epsilon == slow.epsilon
+
+
 def test_dqn_stores_algorithm_2s_transitions():
     cfg = DQNConfig(prefill=0, updates_per_episode=0, exploration=Exploration(start=1.0))
     ag = DQNAgent(cfg, np.random.default_rng(0), 2000, limit=5.0)
