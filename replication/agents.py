@@ -23,7 +23,9 @@ Algorithm 1 as printed, and how it is read here:
 from __future__ import annotations
 
 import bisect
+import functools
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import ClassVar
 
@@ -573,53 +575,62 @@ def greedy_segments(weights, lo: float, hi: float) -> tuple[list[float], list[in
     """The exact greedy action of a 1-input ReLU network on ``[lo, hi]`` as segments.
 
     A ReLU network of one input is piecewise linear, so its arg-max is constant between
-    the kinks of its hidden units and the crossings of its output lines. Candidate cut
-    points are collected layer by layer (each layer's pre-activations are linear in x
-    between the previous cut points); the arg-max is then evaluated with
-    :func:`numpy_forward` at the midpoint of each piece. Returns ``(cuts, actions)``:
+    the kinks of its hidden units and the crossings of its output lines. Cut points are
+    collected layer by layer: the first layer's kinks are ``-b / w``; each deeper layer's
+    pre-activations, evaluated at the cuts so far, are linear between them, and a sign
+    change between two neighbouring cuts is a new cut. At the output, a piece whose two
+    ends have the same arg-max keeps it throughout (the upper envelope of lines is
+    convex), so only the other pieces get the crossings of their output lines. The
+    arg-max is then evaluated at the midpoint of each piece. Returns ``(cuts, actions)``:
     the action for x is ``actions[bisect_right(cuts, x)]``; outside ``[lo, hi]`` the edge
     pieces extend. Equal to the arg-max of :func:`numpy_forward` except within rounding
-    distance of a cut (``tests/test_agents.py``).
+    distance of a cut (``tests/test_agents.py``). It runs once per update loop of every
+    run, so it is written to be cheap (about 0.1 ms for 2 x 40).
     """
-    cuts = np.array([lo, hi])
-    for depth in range(len(weights)):
-        # Pre-activations of layer ``depth`` are linear on each piece: slope and offset
-        # from the two ends, zero crossings inside become new cuts.
-        mids = 0.5 * (cuts[:-1] + cuts[1:])
-        pre = _preactivations(weights, depth, np.concatenate([cuts[:-1], cuts[1:]]))
-        n = len(mids)
-        left, right = pre[:n], pre[n:]
-        a, b = cuts[:-1, None], cuts[1:, None]
-        slope = (right - left) / np.where(b - a > 0, b - a, 1.0)
-        new = []
-        if depth < len(weights) - 1:
-            with np.errstate(divide="ignore", invalid="ignore"):
-                root = a - left / slope
-            ok = np.isfinite(root) & (root > a) & (root < b)
-            new.append(root[ok])
-        else:
-            # Output lines: pairwise crossings within each piece.
-            k = left.shape[1]
-            i, j = np.triu_indices(k, 1)
-            dl = left[:, i] - left[:, j]
-            ds = slope[:, i] - slope[:, j]
-            with np.errstate(divide="ignore", invalid="ignore"):
-                root = a - dl / ds
-            ok = np.isfinite(root) & (root > a) & (root < b)
-            new.append(root[ok])
-        cuts = np.unique(np.concatenate([cuts, *new]))
+    w, b = weights[0]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        roots = -b / w[:, 0]
+    cuts = np.unique(np.concatenate(([lo, hi], roots[(roots > lo) & (roots < hi)])))
+    last = len(weights) - 1
+    for depth in range(1, len(weights)):
+        w, b = weights[depth]
+        z = _hidden_at(weights, depth - 1, cuts) @ w.T + b
+        left, right = z[:-1], z[1:]
+        if depth < last:  # hidden units: zero crossings
+            i, j = np.nonzero((left > 0.0) != (right > 0.0))
+            zl, zr = left[i, j], right[i, j]
+        else:  # output lines: crossings inside the pieces whose ends disagree
+            am = np.argmax(z, axis=1)
+            piece = np.flatnonzero(am[:-1] != am[1:])
+            p, q = _line_pairs(z.shape[1])
+            lp, rp = left[piece], right[piece]
+            dl, dr = lp[:, p] - lp[:, q], rp[:, p] - rp[:, q]
+            ii, jj = np.nonzero((dl > 0.0) != (dr > 0.0))
+            i, zl, zr = piece[ii], dl[ii, jj], dr[ii, jj]
+        a, c = cuts[i], cuts[i + 1]
+        root = a + (c - a) * (zl / (zl - zr))
+        root = root[(root > a) & (root < c)]
+        if len(root):
+            cuts = np.unique(np.concatenate((cuts, root)))
     mids = 0.5 * (cuts[:-1] + cuts[1:])
-    act = np.argmax(numpy_forward(weights, mids), axis=1)
-    keep = np.flatnonzero(np.diff(act)) + 1  # merge equal neighbours
-    return cuts[keep].tolist(), act[np.concatenate([[0], keep])].tolist()
+    w, b = weights[-1]
+    act = np.argmax(_hidden_at(weights, last - 1, mids) @ w.T + b, axis=1)
+    keep = np.flatnonzero(act[1:] != act[:-1]) + 1  # merge equal neighbours
+    return cuts[keep].tolist(), act[np.concatenate(([0], keep))].tolist()
 
 
-def _preactivations(weights, depth: int, x: np.ndarray) -> np.ndarray:
-    h = np.asarray(x, dtype=np.float64).reshape(-1, 1)
-    for i, (w, b) in enumerate(weights[: depth + 1]):
-        h = h @ w.T + b
-        if i < depth:
-            h = np.maximum(h, 0.0)
+@functools.cache
+def _line_pairs(k: int) -> tuple[np.ndarray, np.ndarray]:
+    """Index pairs (i < j) of ``k`` output lines."""
+    return np.triu_indices(k, 1)
+
+
+def _hidden_at(weights, depth: int, x: np.ndarray) -> np.ndarray:
+    """Post-activations of hidden layer ``depth`` (0-based) at readings ``x``, shape (n, width)."""
+    w, b = weights[0]
+    h = np.maximum(x[:, None] * w[:, 0] + b, 0.0)
+    for w, b in weights[1 : depth + 1]:
+        h = np.maximum(h @ w.T + b, 0.0)
     return h
 
 
@@ -653,33 +664,385 @@ class Replay:
         return rng.choice(self.size, size=n, replace=False)
 
 
-class DQNAgent:
-    """DQN with the authors' recipe by default; greedy actions from exact segments."""
+def layer_shapes(hidden: tuple[int, ...], n_actions: int) -> list[tuple[int, int]]:
+    """(out, in) of each linear layer of :class:`QNetwork`: pitch in, Q values out."""
+    widths = (1, *hidden, n_actions)
+    return list(zip(widths[1:], widths[:-1], strict=True))
 
-    def __init__(self, cfg: DQNConfig, rng: np.random.Generator, max_iterations: int, limit: float):
+
+def initial_parameters(
+    hidden: tuple[int, ...], n_actions: int, generator: torch.Generator
+) -> torch.Tensor:
+    """One network's initial parameters as a flat float64 vector, drawn from ``generator``.
+
+    PyTorch's default for ``nn.Linear`` (U(-1/sqrt(fan_in), 1/sqrt(fan_in)) for weights
+    and biases), layer by layer, weight then bias, in the order of :func:`layer_shapes`.
+    The run's own generator draws them, so a run's weights do not depend on what else
+    its process computes.
+    """
+    parts = []
+    for out, fan_in in layer_shapes(hidden, n_actions):
+        bound = 1.0 / math.sqrt(fan_in)
+        for shape in ((out, fan_in), (out,)):
+            t = torch.empty(shape, dtype=torch.float64).uniform_(-bound, bound, generator=generator)
+            parts.append(t.reshape(-1))
+    return torch.cat(parts)
+
+
+def batch_key(cfg: DQNConfig) -> tuple:
+    """What DQN runs must share to be trained as one batch (:class:`DQNBatch`): the
+    network's shape and the minibatch computation (loss, target rule, minibatch and fit
+    sizes, whether there is a target network). Everything else (alpha, gamma, lr,
+    memory, exploration, the target network's period, the scenario) is per run."""
+    return (
+        cfg.hidden,
+        len(cfg.actions),
+        cfg.loss,
+        cfg.target_rule,
+        cfg.batch,
+        cfg.fit_batch,
+        cfg.target_update > 0,
+    )
+
+
+#: Adam's constants (PyTorch's defaults; the notebook's Keras Adam differs only in eps).
+ADAM_BETAS = (0.9, 0.999)
+ADAM_EPS = 1e-8
+
+
+def _layers(flat: torch.Tensor, shapes) -> list[tuple[torch.Tensor, torch.Tensor]]:
+    """(W (R, out, in), b (R, out)) views of each layer into stacked parameters (R, P)."""
+    n, off, out = flat.shape[0], 0, []
+    for o, i in shapes:
+        w = flat[:, off : off + o * i].view(n, o, i)
+        off += o * i
+        out.append((w, flat[:, off : off + o]))
+        off += o
+    return out
+
+
+def _forward(layers, x: torch.Tensor) -> tuple[list[torch.Tensor], list[torch.Tensor]]:
+    """Pre-activations and layer inputs of stacked networks for inputs ``x`` (R, n, 1).
+
+    The first layer (one input) is an elementwise product; the others are ``bmm`` plus
+    the bias. Each run's numbers come from its own slice only, in the same operations
+    whatever the batch (``tests/test_batch.py`` checks alone = in a batch, bit for bit).
+    """
+    w, b = layers[0]
+    z = x * w.transpose(1, 2) + b.unsqueeze(1)
+    zs, hs = [z], [x]
+    for w, b in layers[1:]:
+        h = torch.relu(z)
+        hs.append(h)
+        z = torch.bmm(h, w.transpose(1, 2)) + b.unsqueeze(1)
+        zs.append(z)
+    return zs, hs
+
+
+def _q_values(layers, x: torch.Tensor) -> torch.Tensor:
+    return _forward(layers, x)[0][-1]
+
+
+def _loss_and_grad(loss: str, q: torch.Tensor, y: torch.Tensor):
+    """Per-run mean loss (R,) and its gradient with respect to ``q`` (R, n, A)."""
+    d = q - y
+    count = d.shape[1] * d.shape[2]
+    if loss == "l1":
+        ell, g = d.abs(), d.sign()
+    elif loss == "huber":  # SmoothL1Loss, beta 1: its derivative is d clipped to +-1
+        ad = d.abs()
+        ell = torch.where(ad < 1.0, 0.5 * d * d, ad - 0.5)
+        g = d.clamp(-1.0, 1.0)
+    else:
+        ell, g = d * d, 2.0 * d
+    return ell.sum((1, 2)) / count, g / count
+
+
+_relu_backward = torch.ops.aten.threshold_backward.default
+
+
+def _backward(layers, hs, dq: torch.Tensor) -> torch.Tensor:
+    """Gradients of stacked networks (R, P), by hand: the chain rule through ReLU layers."""
+    n = dq.shape[0]
+    parts: list[torch.Tensor] = []
+    d = dq
+    for k in range(len(layers) - 1, -1, -1):
+        parts += [d.sum(1), torch.bmm(d.transpose(1, 2), hs[k]).reshape(n, -1)]
+        if k:  # through layer k's weights, then ReLU's derivative (0 where z <= 0)
+            d = _relu_backward(torch.bmm(d, layers[k][0]), hs[k], 0.0)
+    return torch.cat(parts[::-1], dim=1)
+
+
+class DQNBatch:
+    """The networks of several DQN runs of one :func:`batch_key`, trained as one computation.
+
+    Every run keeps its own replay memory, random generator, exploration and greedy
+    segments (:class:`DQNAgent`); only its network lives here, as one row of stacked
+    parameters (R, P), with its Adam moments, its Adam step count and its target
+    network. A minibatch update of several runs is one batched torch computation: each
+    run samples its own minibatch from its own memory with its own generator, the
+    targets and the fit chunks are computed for all of them at once with ``bmm``, the
+    gradients by hand (:func:`_backward`) and Adam over the stacked parameters with each
+    run's step count and learning rate. Every operation acts on each run's slice alone
+    and is elementwise, a reduction along a run's own axis or one ``bmm`` item, so a
+    run's numbers do not depend on which batch computed it (tested bit for bit).
+
+    A lone :class:`DQNAgent` is a batch of 1; :meth:`join` stacks agents into one batch,
+    :meth:`leave` takes runs out (each gets a batch of 1 again).
+    """
+
+    def __init__(self, agents: Sequence[DQNAgent], rows: Sequence[dict]):
+        key = batch_key(agents[0].cfg)
+        if any(batch_key(a.cfg) != key for a in agents):
+            raise ValueError("the runs of a batch must share network shape and minibatch recipe")
+        cfg = agents[0].cfg
+        self.shapes = layer_shapes(cfg.hidden, len(cfg.actions))
+        self.loss, self.rule = cfg.loss, cfg.target_rule
+        self.batch, self.fit_batch = cfg.batch, cfg.fit_batch
+        self.agents = list(agents)
+        self.flat = torch.stack([r["flat"] for r in rows])
+        self.m = torch.stack([r["m"] for r in rows])
+        self.v = torch.stack([r["v"] for r in rows])
+        self.target = torch.stack([r["target"] for r in rows]) if cfg.target_update else None
+        self.adam_steps = [r["adam_steps"] for r in rows]
+        for i, a in enumerate(self.agents):
+            a.batch, a.row = self, i
+        self._per_run()
+
+    def _per_run(self) -> None:
+        self.gamma = _column([a.cfg.gamma for a in self.agents])
+        self.alpha = _column([a.cfg.alpha for a in self.agents])
+        self.flat_np = self.flat.numpy()
+
+    @classmethod
+    def alone(cls, agent: DQNAgent, flat: torch.Tensor) -> DQNBatch:
+        """A batch of one new run with initial parameters ``flat`` (P,)."""
+        zero = torch.zeros_like(flat)
+        row = {"flat": flat, "m": zero, "v": zero.clone(), "target": flat.clone(), "adam_steps": 0}
+        return cls([agent], [row])
+
+    def row_state(self, i: int) -> dict:
+        """Run ``i``'s parameters, Adam moments, target network and step count (copies)."""
+        target = self.target[i].clone() if self.target is not None else None
+        return {
+            "flat": self.flat[i].clone(),
+            "m": self.m[i].clone(),
+            "v": self.v[i].clone(),
+            "target": target,
+            "adam_steps": self.adam_steps[i],
+        }
+
+    @classmethod
+    def join(cls, agents: Sequence[DQNAgent]) -> DQNBatch:
+        """One batch of ``agents`` (each leaves the batch it was in), in this order."""
+        return cls(agents, [a.batch.row_state(a.row) for a in agents])
+
+    def leave(self, gone: Sequence[DQNAgent]) -> None:
+        """Takes runs out of the batch; each keeps its state in a batch of its own."""
+        gone_ids = {id(a) for a in gone}
+        keep = [a for a in self.agents if id(a) not in gone_ids]
+        for a in gone:
+            DQNBatch([a], [self.row_state(a.row)])
+        if not keep:
+            self.agents = []
+            return
+        idx = torch.tensor([a.row for a in keep])
+        self.flat, self.m, self.v = self.flat[idx], self.m[idx], self.v[idx]
+        if self.target is not None:
+            self.target = self.target[idx]
+        self.adam_steps = [self.adam_steps[a.row] for a in keep]
+        self.agents = keep
+        for i, a in enumerate(keep):
+            a.row = i
+        self._per_run()
+
+    # --- per run ---------------------------------------------------------------------------
+    def numpy_weights(self, i: int) -> list[tuple[np.ndarray, np.ndarray]]:
+        """(W, b) per layer of run ``i`` as numpy views (valid until the next update)."""
+        flat, off, out = self.flat_np[i], 0, []
+        for o, k in self.shapes:
+            w = flat[off : off + o * k].reshape(o, k)
+            off += o * k
+            out.append((w, flat[off : off + o]))
+            off += o
+        return out
+
+    def state_dict(self, i: int) -> dict[str, torch.Tensor]:
+        """Run ``i``'s network as :class:`QNetwork`'s state dict (``net.0.weight``, ...)."""
+        out = {}
+        for k, (w, b) in enumerate(self.numpy_weights(i)):
+            out[f"net.{2 * k}.weight"] = torch.from_numpy(w.copy())
+            out[f"net.{2 * k}.bias"] = torch.from_numpy(b.copy())
+        return out
+
+    def load_state_dict(self, i: int, state: dict) -> None:
+        """Sets run ``i``'s network (and its target network) from a QNetwork state dict."""
+        parts = []
+        for k in range(len(self.shapes)):
+            parts += [state[f"net.{2 * k}.weight"].reshape(-1), state[f"net.{2 * k}.bias"]]
+        self.flat[i] = torch.cat(parts).to(torch.float64)
+        if self.target is not None:
+            self.target[i] = self.flat[i]
+
+    def is_finite(self, i: int) -> bool:
+        """False once any weight of run ``i`` is non-finite."""
+        return bool(torch.isfinite(self.flat[i]).all())
+
+    def copy_target(self, agents: Sequence[DQNAgent]) -> None:
+        """The target network of each run in ``agents`` becomes its current network."""
+        for a in agents:
+            self.target[a.row] = self.flat[a.row]
+
+    # --- updates ---------------------------------------------------------------------------
+    def update(self, agents: Sequence[DQNAgent], counts: Sequence[int]) -> None:
+        """``counts[i]`` minibatch updates for ``agents[i]`` (those whose memory holds a
+        minibatch), all runs' k-th updates as one computation; then the greedy segments
+        of every updated run whose weights are finite."""
+        todo = [
+            (a, n)
+            for a, n in zip(agents, counts, strict=True)
+            if n > 0 and a.memory.size >= a.cfg.batch
+        ]
+        if not todo:
+            return
+        todo.sort(key=lambda t: t[0].row)
+        for k in range(max(n for _, n in todo)):
+            self.train_step([a for a, n in todo if n > k])
+        for a, _ in todo:
+            if a.is_finite():
+                a._refresh_policy()
+
+    def minibatch(self, agents: Sequence[DQNAgent]) -> tuple[torch.Tensor, ...]:
+        """Each run's sampled experiences, stacked: s, a, r, s', done, each (R, batch)."""
+        n, size = len(agents), self.batch
+        s, s2, r = np.empty((n, size)), np.empty((n, size)), np.empty((n, size))
+        act = np.empty((n, size), dtype=np.int64)
+        done = np.empty((n, size), dtype=bool)
+        for i, ag in enumerate(agents):
+            mem = ag.memory
+            j = mem.sample(ag.rng, size)
+            s[i], act[i], r[i], s2[i], done[i] = (
+                mem.s[j],
+                mem.a[j],
+                mem.r[j],
+                mem.s2[j],
+                mem.done[j],
+            )
+        return tuple(map(torch.from_numpy, (s, act, r, s2, done)))
+
+    def targets(self, rows: torch.Tensor | None, batch: tuple) -> tuple:
+        """Inputs (R, n, 1), target Q rows (R, n, A) of a minibatch (Algorithm 2), and
+        the forward pass of the current networks on the inputs (pre-activations and
+        layer inputs), which the fit's first chunk reuses: one forward pass computes
+        Q(s) and the bootstrap values (the networks and the target networks stacked,
+        or s and s' stacked when there is no target network)."""
+        s, act, r, s2, done = batch
+        flat = self.flat if rows is None else self.flat[rows]
+        gamma = self.gamma if rows is None else self.gamma[rows]
+        x, x2 = s.unsqueeze(2), s2.unsqueeze(2)
+        n, size = s.shape
+        if self.target is None:  # bootstrap from the network itself
+            zs, hs = _forward(_layers(flat, self.shapes), torch.cat((x, x2), dim=1))
+            q2 = zs[-1][:, size:]
+            zs, hs = [z[:, :size] for z in zs], [h[:, :size] for h in hs]
+        else:
+            tgt = self.target if rows is None else self.target[rows]
+            both = torch.cat((flat, tgt))
+            zs, hs = _forward(_layers(both, self.shapes), torch.cat((x, x2)))
+            q2 = zs[-1][n:]
+            zs, hs = [z[:n] for z in zs], [h[:n] for h in hs]
+        q = zs[-1]
+        ret = torch.where(done, r, r + gamma * q2.amax(2))
+        a = act.unsqueeze(2)
+        if self.rule == "authors":
+            alpha = self.alpha if rows is None else self.alpha[rows]
+            val = q.gather(2, a) + alpha.unsqueeze(2) * ret.unsqueeze(2)
+        else:
+            val = ret.unsqueeze(2)
+        return x, q.scatter(2, a, val), (zs, hs)
+
+    def train_step(self, agents: Sequence[DQNAgent]) -> None:
+        """One minibatch update of each run in ``agents`` (sorted by row), fitted in
+        ``fit_batch`` chunks with one Adam step each (Keras' ``fit``)."""
+        full = len(agents) == len(self.agents)
+        rows = None if full else torch.tensor([a.row for a in agents])
+        # Targets from the weights before the fit, as Keras computes them.
+        x, y, (zs, hs) = self.targets(rows, self.minibatch(agents))
+        flat, m, v = (
+            (self.flat, self.m, self.v) if full else (t[rows] for t in (self.flat, self.m, self.v))
+        )
+        layers = _layers(flat, self.shapes)
+        b1, b2 = ADAM_BETAS
+        fit = self.fit_batch
+        total = torch.zeros(len(agents), dtype=torch.float64)
+        for start in range(0, self.batch, fit):
+            chunk = slice(start, start + fit)
+            if start:  # the first chunk's forward pass is the targets' (same weights)
+                zs, hs = _forward(layers, x[:, chunk])
+            else:
+                zs, hs = [z[:, chunk] for z in zs], [h[:, chunk] for h in hs]
+            loss, dq = _loss_and_grad(self.loss, zs[-1], y[:, chunk])
+            g = _backward(layers, hs, dq)
+            total += loss * dq.shape[1]
+            corr, lr = [], []
+            for a in agents:
+                t = self.adam_steps[a.row] = self.adam_steps[a.row] + 1
+                corr.append(math.sqrt(1.0 - b2**t))
+                lr.append(a.cfg.lr / (1.0 - b1**t))
+            # Adam in elementary operations (no fused kernels: each element is rounded
+            # the same way wherever it sits in the stacked tensor).
+            m.mul_(b1).add_(g * (1.0 - b1))
+            v.mul_(b2).add_(g * g * (1.0 - b2))
+            denom = v.sqrt().div_(_column(corr)).add_(ADAM_EPS)
+            flat.sub_(m.div(denom).mul_(_column(lr)))
+        if not full:
+            self.flat[rows], self.m[rows], self.v[rows] = flat, m, v
+        for a, value in zip(agents, (total / self.batch).tolist(), strict=True):
+            a.loss = value
+            a.steps += 1
+
+
+def _column(values: list[float]) -> torch.Tensor:
+    """Per-run scalars as a float64 column (R, 1)."""
+    return torch.tensor(values, dtype=torch.float64).unsqueeze(1)
+
+
+class DQNAgent:
+    """DQN with the authors' recipe by default; greedy actions from exact segments.
+
+    The agent simulates its episodes (its environment, replay memory, exploration and
+    generator are its own); its network is one row of a :class:`DQNBatch` (a batch of 1
+    unless the training loop stacked it with other runs), which does its minibatch
+    updates. ``generator`` draws the initial weights (default: seeded from ``rng``).
+    """
+
+    def __init__(
+        self,
+        cfg: DQNConfig,
+        rng: np.random.Generator,
+        max_iterations: int,
+        limit: float,
+        generator: torch.Generator | None = None,
+    ):
         self.cfg = cfg
         self.rng = rng
-        self.net = QNetwork(cfg.hidden, len(cfg.actions)).double()
-        self.target_net = (
-            QNetwork(cfg.hidden, len(cfg.actions)).double() if cfg.target_update else None
-        )
-        if self.target_net is not None:
-            self.target_net.load_state_dict(self.net.state_dict())
-        self.opt = torch.optim.Adam(self.net.parameters(), lr=cfg.lr)
-        self.loss_fn = {"l1": nn.L1Loss(), "huber": nn.SmoothL1Loss(), "mse": nn.MSELoss()}[
-            cfg.loss
-        ]
+        if generator is None:
+            generator = torch.Generator().manual_seed(int(rng.integers(2**63)))
         self.memory = Replay(cfg.memory)
         self.epsilon = cfg.exploration.start
         self.target = float(max_iterations if cfg.target is None else cfg.target)
         self.limit = limit
         self.loss = float("nan")
         self.steps = 0
+        self.batch: DQNBatch
+        self.row = 0
+        DQNBatch.alone(self, initial_parameters(cfg.hidden, len(cfg.actions), generator))
         self._refresh_policy()
 
     def _refresh_policy(self) -> None:
-        self.weights = numpy_weights(self.net)
-        self.cuts, self.acts = greedy_segments(self.weights, -self.limit, self.limit)
+        self.cuts, self.acts = greedy_segments(
+            self.batch.numpy_weights(self.row), -self.limit, self.limit
+        )
 
     def greedy(self, x: float) -> int:
         """Greedy action index for reading ``x`` (exact, from the current weights)."""
@@ -695,8 +1058,9 @@ class DQNAgent:
             self.memory.add(x, a, self.cfg.penalty if out else 1.0, x2, out)
             x = e.reset_reading() if (out or trunc) else x2
 
-    def run_episode(self, e, episode: int, episodes: int) -> tuple[int, bool, bool]:
-        """One episode of Algorithm 2, then ``updates_per_episode`` optimiser steps."""
+    def simulate(self, e, episode: int, episodes: int) -> tuple[int, bool, bool]:
+        """One episode of Algorithm 2 without the end-of-episode updates (the batch's
+        :meth:`end_episode`); ``updates_per_step`` updates still happen after each step."""
         cfg = self.cfg
         if episode == 0 and cfg.prefill:
             self.prefill(e)
@@ -727,71 +1091,71 @@ class DQNAgent:
             if truncated:
                 break
         self.epsilon = explore.epsilon
-        self.update(cfg.updates_per_episode)
-        if self.target_net is not None and (episode + 1) % cfg.target_update == 0:
-            self.target_net.load_state_dict(self.net.state_dict())
         return length, terminated, truncated
 
-    def targets(self, idx: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
-        """(inputs, target Q rows) of the stored experiences ``idx`` (Algorithm 2)."""
-        cfg, m = self.cfg, self.memory
-        s = torch.from_numpy(m.s[idx]).unsqueeze(1)
-        s2 = torch.from_numpy(m.s2[idx]).unsqueeze(1)
-        r = torch.from_numpy(m.r[idx])
-        done = torch.from_numpy(m.done[idx])
-        a = torch.from_numpy(m.a[idx])
-        with torch.no_grad():
-            q = self.net(s)
-            boot_net = self.target_net if self.target_net is not None else self.net
-            q_next = boot_net(s2).max(dim=1).values
-            ret = torch.where(done, r, r + cfg.gamma * q_next)
-            rows = torch.arange(len(idx))
-            y = q.clone()
-            if cfg.target_rule == "authors":
-                y[rows, a] = q[rows, a] + cfg.alpha * ret
-            else:
-                y[rows, a] = ret
-        return s, y
+    def end_episode(self, episode: int) -> None:
+        """``updates_per_episode`` updates, then the target network's copy when due."""
+        end_episode([self], episode)
+
+    def run_episode(self, e, episode: int, episodes: int) -> tuple[int, bool, bool]:
+        """One episode of Algorithm 2, then ``updates_per_episode`` optimiser steps."""
+        out = self.simulate(e, episode, episodes)
+        self.end_episode(episode)
+        return out
 
     def update(self, n: int) -> None:
         """``n`` minibatch updates, then the greedy segments of the new weights."""
-        if n <= 0 or self.memory.size < self.cfg.batch:
-            return
-        for _ in range(n):
-            self.train_step()
-        if self.is_finite():
-            self._refresh_policy()
+        self.batch.update([self], [n])
 
     def train_step(self) -> None:
         """One minibatch of the replay memory, fitted in ``fit_batch`` chunks."""
-        if self.memory.size < self.cfg.batch:
-            return
-        idx = self.memory.sample(self.rng, self.cfg.batch)
-        s, y = self.targets(idx)  # targets from the weights before the fit, as Keras does
-        total = 0.0
-        for start in range(0, len(idx), self.cfg.fit_batch):
-            chunk = slice(start, start + self.cfg.fit_batch)
-            self.opt.zero_grad()
-            loss = self.loss_fn(self.net(s[chunk]), y[chunk])
-            loss.backward()
-            self.opt.step()
-            total += float(loss.detach()) * len(s[chunk])
-        self.loss = total / len(idx)
-        self.steps += 1
+        if self.memory.size >= self.cfg.batch:
+            self.batch.train_step([self])
+
+    def targets(self, idx: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
+        """(inputs (n, 1), target Q rows (n, A)) of the stored experiences ``idx``."""
+        m = self.memory
+        batch = tuple(torch.from_numpy(f[idx][None]) for f in (m.s, m.a, m.r, m.s2, m.done))
+        rows = torch.tensor([self.row])
+        x, y, _ = self.batch.targets(rows, batch)
+        return x[0], y[0]
+
+    @property
+    def adam_steps(self) -> int:
+        """Optimiser steps taken (one per fit chunk)."""
+        return self.batch.adam_steps[self.row]
 
     def is_finite(self) -> bool:
         """False once any weight, or the loss of a step taken, is non-finite."""
         if self.steps and not math.isfinite(self.loss):
             return False
-        return all(bool(torch.isfinite(p).all()) for p in self.net.parameters())
+        return self.batch.is_finite(self.row)
 
     def state_dict(self) -> dict[str, torch.Tensor]:
-        """The network's state dict (load with ``torch.load(weights_only=True)``)."""
-        return {k: v.detach().clone() for k, v in self.net.state_dict().items()}
+        """The network as :class:`QNetwork`'s state dict (``torch.load(weights_only=True)``)."""
+        return self.batch.state_dict(self.row)
+
+    def load_state_dict(self, state: dict) -> None:
+        """Sets the network (and the target network) from a QNetwork state dict."""
+        self.batch.load_state_dict(self.row, state)
+        self._refresh_policy()
 
     def policy(self) -> GreedyDQN:
         """The greedy policy, in the controllers' call shape."""
         return GreedyDQN(self.cfg, self.state_dict())
+
+
+def end_episode(agents: Sequence[DQNAgent], episode: int) -> None:
+    """The end of episode ``episode`` for DQN runs of one batch: their
+    ``updates_per_episode`` updates as one computation, then the target-network copies
+    that are due."""
+    if not agents:
+        return
+    batch = agents[0].batch
+    batch.update(agents, [a.cfg.updates_per_episode for a in agents])
+    due = [a for a in agents if a.cfg.target_update and (episode + 1) % a.cfg.target_update == 0]
+    if due:
+        batch.copy_target(due)
 
 
 class GreedyDQN:

@@ -236,6 +236,15 @@ class Physics(dm_mujoco.Physics):
         data.qvel[:] = 0.0
         data.ctrl[:] = 0.0
 
+    #: Physics steps of the episodes before the current one (see :meth:`steps_taken`).
+    _steps_before = 0
+
+    def steps_taken(self) -> int:
+        """MuJoCo steps taken since this physics was made: each reset adds the finished
+        episode's ``data.time / timestep``, so every step counts however an iteration
+        was stepped (one ``mj_step`` call of ``nstep`` or a step at a time)."""
+        return self._steps_before + round(self.data.time / self.model.opt.timestep)
+
     @contextlib.contextmanager
     def reset_context(self):
         """dm_control's reset context without its first ``mj_forward``.
@@ -246,6 +255,7 @@ class Physics(dm_mujoco.Physics):
         (``xpos``, contacts, sensors) inside the block are therefore not those of the
         default state: read them after the block.
         """
+        self._steps_before = self.steps_taken()
         mujoco.mj_resetData(self.model.ptr, self.data.ptr)
         yield self
         self.after_reset()

@@ -6,9 +6,10 @@
 >>> result.state["q"]            # the final Q table (numpy)
 
 Seeding lives in one place, :func:`seed_everything`: the task's initial tilts, the
-agent's exploration and replay sampling (numpy ``Generator``s) and torch's initial
-weights all derive from ``seed``; the same seed gives a bit-identical table, in one
-process or a fresh one.
+agent's exploration and replay sampling (numpy ``Generator``s) and the initial weights
+(the run's own ``torch.Generator``) all derive from ``seed``; the same seed gives a
+bit-identical table, in one process or a fresh one, alone or in a batch of runs
+trained together (:func:`run_batch`).
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -27,10 +29,13 @@ from tqdm.auto import tqdm
 from replication import env as env_mod
 from replication.agents import (
     DQNAgent,
+    DQNBatch,
     DQNConfig,
     LearnerConfig,
     QLearningAgent,
     QLearningConfig,
+    batch_key,
+    end_episode,
     make_config,
 )
 from replication.scenarios import Scenario, get
@@ -63,6 +68,9 @@ class TrainResult:
     diverged_at: int | None
     """Episode at which values became non-finite (training stopped there), else None."""
     agent: object = dataclasses.field(repr=False, default=None)
+    physics_steps: int = 0
+    """MuJoCo steps the run simulated (every reset, wait and iteration, counted from
+    the physics' own clock: :meth:`replication.env.Physics.steps_taken`)."""
 
     @property
     def kind(self) -> str:
@@ -104,24 +112,38 @@ def load_state(path: str | Path) -> dict:
         return {k: z[k] for k in z.files}
 
 
-def seed_everything(seed: int) -> tuple[np.random.RandomState, np.random.Generator]:
-    """All randomness of a run from one seed: (task RandomState, agent Generator).
+def seed_everything(
+    seed: int,
+) -> tuple[np.random.RandomState, np.random.Generator, torch.Generator]:
+    """All randomness of a run from one seed: (task RandomState, agent Generator, torch
+    Generator).
 
-    torch's global generator is seeded too (it draws the initial DQN weights), and
-    torch runs on one thread (these nets are tiny; threads only add noise).
+    The torch generator is the run's own and draws its initial DQN weights, so a run's
+    numbers do not depend on what else its process computes (other runs of a batch,
+    other threads); torch's global generator is not used. torch runs on one thread
+    (these nets are tiny; threads only add noise).
     """
     ss = np.random.SeedSequence(seed)
     task_seed, agent_seed, torch_seed = ss.generate_state(3)
-    torch.manual_seed(int(torch_seed))
     torch.set_num_threads(1)
-    return np.random.RandomState(int(task_seed)), np.random.default_rng(int(agent_seed))
+    return (
+        np.random.RandomState(int(task_seed)),
+        np.random.default_rng(int(agent_seed)),
+        torch.Generator().manual_seed(int(torch_seed)),
+    )
 
 
-def make_agent(cfg, rng: np.random.Generator, scenario: Scenario):
-    """The agent for a config, on a scenario."""
+def make_agent(cfg, rng: np.random.Generator, scenario: Scenario, generator=None):
+    """The agent for a config, on a scenario (``generator``: the DQN's initial weights)."""
     if isinstance(cfg, QLearningConfig):
         return QLearningAgent(cfg, rng, scenario.max_iterations)
-    return DQNAgent(cfg, rng, scenario.max_iterations, scenario.pitch_limit)
+    return DQNAgent(cfg, rng, scenario.max_iterations, scenario.pitch_limit, generator)
+
+
+def group_key(cfg: QLearningConfig | DQNConfig) -> tuple:
+    """Runs with equal keys can train in lockstep as one batch (:func:`run_batch`): all
+    Q-learning runs, and DQN runs of one :func:`replication.agents.batch_key`."""
+    return (cfg.kind,) if isinstance(cfg, QLearningConfig) else (cfg.kind, *batch_key(cfg))
 
 
 def train(
@@ -163,6 +185,18 @@ def train(
     return run(cfg, sc, int(episodes), int(seed), progress, stop_after_full)
 
 
+@dataclass(frozen=True)
+class Run:
+    """One run of the loop from resolved, checked objects (a run spec's)."""
+
+    config: QLearningConfig | DQNConfig
+    scenario: Scenario
+    episodes: int
+    seed: int
+    stop_after_full: int | None = None
+    """Stop once this many full-length episodes were run (None: all episodes)."""
+
+
 def run(
     cfg: QLearningConfig | DQNConfig,
     scenario: Scenario,
@@ -173,55 +207,134 @@ def run(
 ) -> TrainResult:
     """:func:`train` from resolved, checked objects (a run spec's): no checks repeated.
 
-    The training loop itself: seeds everything from ``seed``, compiles the scenario's
-    model and runs ``episodes`` episodes (fewer if the values diverge, or after
-    ``stop_after_full`` full-length episodes).
+    A batch of one run (:func:`run_batch`): the same loop, so a run alone and the same
+    run inside any batch give the same table and state, bit for bit.
     """
-    sc = scenario
-    task_random, rng = seed_everything(seed)
-    e = env_mod.load(sc, seed=task_random)
-    ag = make_agent(cfg, rng, sc)
+    return run_batch([Run(cfg, scenario, episodes, seed, stop_after_full)], progress)[0]
 
-    rows = np.zeros((episodes, 4), dtype=np.int64)  # return, length, terminated, truncated
-    eps = np.full(episodes, np.nan)
-    loss = np.full(episodes, np.nan)
-    wall = np.zeros(episodes)
-    diverged_at = None
+
+class _Training:
+    """One run inside the loop: its environment, agent and per-episode arrays."""
+
+    def __init__(self, r: Run):
+        task_random, rng, generator = seed_everything(r.seed)
+        self.spec = r
+        self.env = env_mod.load(r.scenario, seed=task_random)
+        self.agent = make_agent(r.config, rng, r.scenario, generator)
+        n = r.episodes
+        self.rows = np.zeros((n, 4), dtype=np.int64)  # return, length, terminated, truncated
+        self.eps = np.full(n, np.nan)
+        self.loss = np.full(n, np.nan)
+        self.wall = np.zeros(n)
+        self.elapsed = 0.0
+        self.n_done = n
+        self.n_full = 0
+        self.diverged_at: int | None = None
+        self.outcome = (0, False, False)
+
+    def record(self, ep: int) -> bool:
+        """Stores episode ``ep``'s row; True once the run is finished."""
+        length, terminated, truncated = self.outcome
+        ag = self.agent
+        self.rows[ep] = (length - 1 if terminated else length, length, terminated, truncated)
+        self.eps[ep] = ag.epsilon
+        self.loss[ep] = ag.loss
+        self.wall[ep] = self.elapsed
+        if not ag.is_finite():
+            self.diverged_at = ep
+            self.n_done = ep + 1
+            return True
+        self.n_full += truncated
+        stop = self.spec.stop_after_full
+        if stop is not None and self.n_full >= stop:
+            self.n_done = ep + 1
+            return True
+        return ep + 1 >= self.spec.episodes
+
+    def result(self) -> TrainResult:
+        n, r = self.n_done, self.spec
+        table = pd.DataFrame(
+            {
+                "episode": np.arange(n),
+                "return": self.rows[:n, 0],
+                "length": self.rows[:n, 1],
+                "terminated": self.rows[:n, 2].astype(bool),
+                "truncated": self.rows[:n, 3].astype(bool),
+                "epsilon": self.eps[:n],
+                "loss": self.loss[:n],
+                "diverged": np.arange(n) == (-1 if self.diverged_at is None else self.diverged_at),
+                "wall_time_s": self.wall[:n],
+            }
+        )
+        ag = self.agent
+        steps = self.env.physics.steps_taken()
+        return TrainResult(
+            table, ag.state_dict(), r.config, r.scenario, r.seed, self.diverged_at, ag, steps
+        )
+
+
+def run_batch(runs: Sequence[Run], progress: bool = False) -> list[TrainResult]:
+    """Trains ``runs`` in this process, in lockstep, episode by episode; results in order.
+
+    Runs of one :func:`group_key` advance together: each simulates its episode with its
+    own environment, agent and random streams, then the DQN runs' end-of-episode
+    updates are one batched computation (:class:`replication.agents.DQNBatch`). A run
+    leaves the batch when its episodes end (or it diverges, or reaches
+    ``stop_after_full``). Its table's ``wall_time_s`` is its own time plus its share of
+    the batched updates, so the runs' times add up to the batch's. Groups run one after
+    the other.
+
+    A run's numbers do not depend on the batch: everything a run draws comes from its
+    seed (:func:`seed_everything`) and the batched computation acts on each run's slice
+    alone (``tests/test_batch.py``).
+    """
+    runs = list(runs)
+    results: list[TrainResult | None] = [None] * len(runs)
+    groups: dict[tuple, list[int]] = {}
+    for i, r in enumerate(runs):
+        groups.setdefault(group_key(r.config), []).append(i)
     bar = None
     if progress:
-        bar = tqdm(total=episodes, desc=f"{cfg.kind} {sc.name} seed {seed}", leave=False)
-    n_done = episodes
-    n_full = 0
-    t0 = time.perf_counter()
-    for ep in range(episodes):
-        length, terminated, truncated = ag.run_episode(e, ep, episodes)
-        rows[ep] = (length - 1 if terminated else length, length, terminated, truncated)
-        eps[ep] = ag.epsilon
-        loss[ep] = ag.loss
-        wall[ep] = time.perf_counter() - t0
+        label = f"{runs[0].config.kind} {runs[0].scenario.name} seed {runs[0].seed}"
+        if len(runs) > 1:
+            label += f" (+{len(runs) - 1} runs)"
+        bar = tqdm(total=sum(r.episodes for r in runs), desc=label, leave=False)
+    try:
+        for idx in groups.values():
+            for i, t in zip(idx, _lockstep([runs[i] for i in idx], bar), strict=True):
+                results[i] = t.result()
+    finally:
         if bar is not None:
-            bar.update(1)
-        if not ag.is_finite():
-            diverged_at = ep
-            n_done = ep + 1
-            break
-        n_full += truncated
-        if stop_after_full is not None and n_full >= stop_after_full:
-            n_done = ep + 1
-            break
-    if bar is not None:
-        bar.close()
-    table = pd.DataFrame(
-        {
-            "episode": np.arange(n_done),
-            "return": rows[:n_done, 0],
-            "length": rows[:n_done, 1],
-            "terminated": rows[:n_done, 2].astype(bool),
-            "truncated": rows[:n_done, 3].astype(bool),
-            "epsilon": eps[:n_done],
-            "loss": loss[:n_done],
-            "diverged": np.arange(n_done) == (diverged_at if diverged_at is not None else -1),
-            "wall_time_s": wall[:n_done],
-        }
-    )
-    return TrainResult(table, ag.state_dict(), cfg, sc, seed, diverged_at, ag)
+            bar.close()
+    return results
+
+
+def _lockstep(runs: Sequence[Run], bar) -> list[_Training]:
+    """The loop itself, for runs of one group."""
+    trainings = [_Training(r) for r in runs]
+    dqn = isinstance(runs[0].config, DQNConfig)
+    if dqn:
+        DQNBatch.join([t.agent for t in trainings])
+    active = list(trainings)
+    ep = 0
+    while active:
+        for t in active:
+            t0 = time.perf_counter()
+            ag = t.agent
+            t.outcome = (ag.simulate if dqn else ag.run_episode)(t.env, ep, t.spec.episodes)
+            t.elapsed += time.perf_counter() - t0
+        if dqn:
+            t0 = time.perf_counter()
+            end_episode([t.agent for t in active], ep)
+            share = (time.perf_counter() - t0) / len(active)
+            for t in active:
+                t.elapsed += share
+        finished = [t for t in active if t.record(ep)]
+        if bar is not None:
+            bar.update(len(active))
+        if finished:
+            if dqn:
+                active[0].agent.batch.leave([t.agent for t in finished])
+            active = [t for t in active if t not in finished]
+        ep += 1
+    return trainings

@@ -199,10 +199,9 @@ def dqn_with_constant_q(**fields) -> DQNAgent:
     """A DQN whose Q(s) = [1, 2, ..., 10] for every s (zero weights, output bias 1..10)."""
     cfg = DQNConfig(hidden=(4, 4), **fields)
     ag = DQNAgent(cfg, np.random.default_rng(0), 2000, limit=5.0)
-    with torch.no_grad():
-        for p in ag.net.parameters():
-            p.zero_()
-        ag.net.net[-1].bias.copy_(torch.arange(1.0, 11.0, dtype=torch.float64))
+    state = {k: torch.zeros_like(v) for k, v in ag.state_dict().items()}
+    state["net.4.bias"] = torch.arange(1.0, 11.0, dtype=torch.float64)
+    ag.load_state_dict(state)
     return ag
 
 
@@ -266,11 +265,73 @@ def test_keras_fit_splits_the_batch_into_steps_of_32():
     ag = DQNAgent(DQNConfig(prefill=0), np.random.default_rng(0), 2000, limit=5.0)
     for i in range(100):
         ag.memory.add(0.01 * i, i % 10, 1.0, 0.0, False)
-    steps = []
-    orig = ag.opt.step
-    ag.opt.step = lambda *a, **k: (steps.append(1), orig(*a, **k))
     ag.train_step()
-    assert len(steps) == 4  # 32 + 32 + 32 + 4
+    assert ag.adam_steps == 4  # 32 + 32 + 32 + 4
+    assert ag.steps == 1 and np.isfinite(ag.loss)
+
+
+def test_the_network_round_trips_through_qnetworks_state_dict():
+    ag = DQNAgent(DQNConfig(hidden=(6, 5)), np.random.default_rng(0), 2000, limit=5.0)
+    net = agents.QNetwork((6, 5), 10).double()
+    net.load_state_dict(ag.state_dict())
+    xs = torch.linspace(-5.0, 5.0, 101, dtype=torch.float64).unsqueeze(1)
+    w = ag.batch.numpy_weights(ag.row)
+    with torch.no_grad():
+        np.testing.assert_allclose(net(xs).numpy(), agents.numpy_forward(w, xs.numpy().ravel()))
+
+
+@pytest.mark.parametrize("loss", ["huber", "mse"])
+def test_the_hand_written_update_equals_autograd_and_torch_adam(loss):
+    # The stacked update (gradient by hand, Adam in elementary operations) against
+    # nn.Module + autograd + torch.optim.Adam, step by step on the same minibatches.
+    # (L1 is checked below: its gradient is sign(Q - y), and where y copies Q the two
+    # forward passes' rounding decides the sign.)
+    cfg = DQNConfig(hidden=(7, 5), prefill=0, loss=loss, fit_batch=50, lr=0.01, alpha=0.7)
+    ag = DQNAgent(cfg, np.random.default_rng(1), 2000, limit=5.0)
+    rng = np.random.default_rng(2)
+    for i in range(300):
+        ag.memory.add(rng.uniform(-5, 5), i % 10, 1.0, rng.uniform(-5, 5), i % 9 == 0)
+    net = agents.QNetwork(cfg.hidden, 10).double()
+    net.load_state_dict(ag.state_dict())
+    opt = torch.optim.Adam(net.parameters(), lr=cfg.lr)
+    fn = {"l1": torch.nn.L1Loss(), "huber": torch.nn.SmoothL1Loss(), "mse": torch.nn.MSELoss()}
+    for _ in range(3):
+        twin = np.random.default_rng()
+        twin.bit_generator.state = ag.rng.bit_generator.state
+        s, y = ag.targets(ag.memory.sample(twin, cfg.batch))  # the step's minibatch
+        losses = []
+        for chunk in (slice(0, 50), slice(50, 100)):
+            opt.zero_grad()
+            value = fn[loss](net(s[chunk]), y[chunk])
+            value.backward()
+            opt.step()
+            losses.append(value.item())
+        ag.train_step()
+        assert ag.loss == pytest.approx(np.mean(losses), rel=1e-9)
+        for k, v in net.state_dict().items():
+            np.testing.assert_allclose(ag.state_dict()[k].numpy(), v.numpy(), rtol=1e-9, atol=1e-12)
+    assert ag.adam_steps == 6
+
+
+@pytest.mark.parametrize("loss", ["l1", "huber", "mse"])
+def test_the_hand_written_gradient_equals_autograd(loss):
+    cfg = DQNConfig(hidden=(7, 5), loss=loss)
+    ag = DQNAgent(cfg, np.random.default_rng(1), 2000, limit=5.0)
+    net = agents.QNetwork(cfg.hidden, 10).double()
+    net.load_state_dict(ag.state_dict())
+    rng = np.random.default_rng(3)
+    x = torch.from_numpy(rng.uniform(-5, 5, (1, 40, 1)))
+    y = torch.from_numpy(rng.normal(0.0, 2.0, (1, 40, 10)))  # away from Q: no sign ties
+    layers = agents._layers(ag.batch.flat, ag.batch.shapes)
+    zs, hs = agents._forward(layers, x)
+    value, dq = agents._loss_and_grad(loss, zs[-1], y)
+    grad = agents._backward(layers, hs, dq)[0]
+    fn = {"l1": torch.nn.L1Loss(), "huber": torch.nn.SmoothL1Loss(), "mse": torch.nn.MSELoss()}
+    ref = fn[loss](net(x[0]), y[0])
+    ref.backward()
+    assert value.item() == pytest.approx(ref.item(), rel=1e-12)
+    auto = torch.cat([p.grad.reshape(-1) for p in net.parameters()])
+    np.testing.assert_allclose(grad.numpy(), auto.numpy(), rtol=1e-9, atol=1e-14)
 
 
 # --- bad input -------------------------------------------------------------------------
