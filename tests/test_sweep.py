@@ -259,11 +259,24 @@ def test_load_policy_rebuilds_the_greedy_policy(tmp_path):
 
 
 # --- executors -----------------------------------------------------------------------------
+def test_runs_go_to_workers_in_batches_of_one_network_shape():
+    dqn = grid("dqn", seeds=[0, 1, 2], vary={"alpha": [0.7, 0.8]}, hidden=(8, 8), **TINY)
+    other = grid("dqn", seeds=[0], hidden=(6,), **TINY)
+    q = _specs(alphas=(0.7,), seeds=(0, 1))
+    work = executors.batches(q + dqn + other, 2)
+    assert [len(b) for b in work] == [3, 3, 1, 1, 1]  # DQN first, split over the workers
+    assert work[0] + work[1] == dqn and work[2] == other and work[3:] == [[q[0]], [q[1]]]
+    assert executors.batches(q + dqn + other, 2) == work  # depends on the specs alone
+    assert [len(b) for b in executors.batches(dqn, 1)] == [6]
+    many = grid("dqn", seeds=list(range(40)), hidden=(8, 8), **TINY)
+    assert max(len(b) for b in executors.batches(many, 2)) <= executors.MAX_BATCH
+
+
 def test_dask_executor_gives_the_local_table(tmp_path):
     distributed = pytest.importorskip("dask.distributed")
     specs = _specs(alphas=(0.7, 0.8), seeds=(0,)) + grid(
         "dqn",
-        seeds=[0],
+        seeds=[0, 1, 2],
         hidden=(8, 8),
         gamma=0.9,
         alpha=0.7,
@@ -286,7 +299,16 @@ def test_dask_executor_gives_the_local_table(tmp_path):
     # Only the calling process wrote: every run directory is complete and has its run.json.
     for s in specs:
         info = json.loads((tmp_path / "dask" / s.key / "run.json").read_text())
+        local_info = json.loads((tmp_path / "local" / s.key / "run.json").read_text())
         assert info["iterations"] == int(remote.loc[remote["key"] == s.key, "length"].sum())
+        # The same batches (the 3 DQN seeds split over the 2 workers), each run on its own.
+        assert (
+            info["batch_size"]
+            == local_info["batch_size"]
+            == (1 if s.kind == "qlearning" else 2 if s.seed < 2 else 1)
+        )
+        assert info["physics_steps"] == local_info["physics_steps"] >= info["iterations"]
+        assert info["workers"] == local_info["workers"] == 2
 
 
 def test_executor_choice_follows_dask_scheduler(monkeypatch):

@@ -1,7 +1,10 @@
 """Where runs are computed: in this process, on a local process pool, or on Dask.
 
-:func:`compute` trains one run and returns its files' bytes; it is what every executor
-calls, in whatever process. ``local`` runs on a ``ProcessPoolExecutor`` (``spawn``
+The runs go to workers in batches (:func:`batches`: DQN runs of one network shape and
+recipe together, so their updates are one batched computation; Q-learning runs one by
+one). :func:`compute_batch` trains a batch in lockstep and returns each run's files'
+bytes; it is what every executor calls, in whatever process, and each run is then
+committed on its own. A run's numbers do not depend on its batch. ``local`` runs on a ``ProcessPoolExecutor`` (``spawn``
 context) with one worker per core, or in-process when there is a single run or a single
 worker; ``dask`` submits to ``dask.distributed.Client(address)``, the address from
 ``DASK_SCHEDULER`` (e.g. ``tcp://10.0.0.5:8786``) unless given, or to a local cluster.
@@ -20,12 +23,13 @@ import sys
 import tempfile
 import threading
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from pathlib import Path
 from typing import Any
 
-from tqdm import tqdm
+from tqdm import tqdm as tqdm_std
+from tqdm.auto import tqdm as tqdm_auto
 
 from replication import train
 from replication.runs.spec import RunSpec
@@ -36,43 +40,101 @@ DASK_ENV = "DASK_SCHEDULER"
 #: Environment variable with the default number of local worker processes.
 WORKERS_ENV = "REPLICATION_WORKERS"
 EXECUTORS = ("local", "dask")
-#: Serialises training inside one process: torch's global generator seeds the initial
-#: weights, so two DQN runs in threads of one Dask worker would race for it.
+#: Serialises training inside one process (threads of one Dask worker): a batch's timing
+#: is its own, and torch's thread setting is global.
 _TRAIN_LOCK = threading.Lock()
 
 #: What an executor reports back: (spec, error) for each run that failed.
 Failures = list[tuple[RunSpec, BaseException]]
 
 
+#: At most this many runs go to a worker as one batch.
+MAX_BATCH = 16
+
+
+def batches(todo: Sequence[RunSpec], n_workers: int) -> list[list[RunSpec]]:
+    """The runs as batches for workers (each batch trained in one process, in lockstep:
+    :func:`replication.train.run_batch`).
+
+    DQN runs of one :func:`replication.train.group_key` (a network shape and minibatch
+    recipe; alpha, gamma, seeds and scenarios may differ) are split into near-equal
+    batches, at least one per worker and at most :data:`MAX_BATCH` runs each, so that
+    their updates are batched and every worker gets a share. Q-learning runs have
+    nothing to share: one run per batch, which balances the load best. DQN batches come
+    first (the longest), the most updates per episode first; the order of runs inside
+    a group is kept. The grouping depends only on the specs and ``n_workers``.
+    """
+    groups: dict[tuple, list[RunSpec]] = {}
+    for spec in todo:
+        groups.setdefault(train.group_key(spec.agent), []).append(spec)
+    out: list[list[RunSpec]] = []
+    for key, specs in groups.items():
+        if key[0] != "dqn":
+            out += [[s] for s in specs]
+            continue
+        n = max(math.ceil(len(specs) / MAX_BATCH), min(max(1, n_workers), len(specs)))
+        size, extra = divmod(len(specs), n)
+        start = 0
+        for i in range(n):
+            stop = start + size + (i < extra)
+            out.append(specs[start:stop])
+            start = stop
+
+    def cost(batch: list[RunSpec]) -> tuple:
+        cfg = batch[0].agent
+        dqn = cfg.kind == "dqn"
+        return (dqn, cfg.updates_per_episode if dqn else 0, len(batch))
+
+    return sorted(out, key=cost, reverse=True)
+
+
 def compute(spec: Mapping[str, Any] | RunSpec) -> dict[str, Any]:
-    """Trains one run and returns its files' bytes; runs in a worker (picklable).
+    """Trains one run and returns its files' bytes (a batch of one: :func:`compute_batch`)."""
+    return compute_batch([spec])[0]
+
+
+def compute_batch(specs: Sequence[Mapping[str, Any] | RunSpec]) -> list[dict[str, Any]]:
+    """Trains a batch of runs in this process (in lockstep) and returns, per run, its
+    files' bytes; runs in a worker (picklable).
 
     Returns:
-        ``{"key", "files": {name: bytes}, "info": {...}}``; ``meta.json`` is among the
-        files and is written last by :func:`replication.runs.store.commit`.
+        One ``{"key", "files": {name: bytes}, "info": {...}}`` per spec, in order;
+        ``meta.json`` is among the files and is written last by
+        :func:`replication.runs.store.commit`. ``info["wall_time_s"]`` is the run's own
+        share of the batch's time (its episodes plus its share of the batched updates),
+        so the runs' times add up to the batch's; ``info["physics_steps"]`` counts the
+        MuJoCo steps the run simulated.
     """
-    spec = spec if isinstance(spec, RunSpec) else RunSpec.from_dict(spec)
+    specs = [s if isinstance(s, RunSpec) else RunSpec.from_dict(s) for s in specs]
+    runs = [train.Run(s.agent, s.scenario, s.episodes, s.seed) for s in specs]
     with _TRAIN_LOCK:
         t0 = time.perf_counter()
-        result = train.run(spec.agent, spec.scenario, spec.episodes, spec.seed)
-        wall = time.perf_counter() - t0
-    with tempfile.TemporaryDirectory(prefix="replication-run-") as tmp:
-        result.save(tmp)
-        files = {p.name: p.read_bytes() for p in Path(tmp).iterdir() if p.is_file()}
-    iterations = int(result.table["length"].sum())
-    info = {
-        "key": spec.key,
-        "label": spec.label,
-        "wall_time_s": wall,
-        "iterations": iterations,
-        "iterations_per_s": iterations / wall if wall > 0 else math.nan,
-        "episodes_run": int(len(result.table)),
-        "diverged_at": result.diverged_at,
-        "host": socket.gethostname(),
-        "pid": os.getpid(),
-        "finished_unix": time.time(),
-    }
-    return {"key": spec.key, "files": files, "info": info}
+        results = train.run_batch(runs)
+        batch_wall = time.perf_counter() - t0
+    out = []
+    for spec, result in zip(specs, results, strict=True):
+        with tempfile.TemporaryDirectory(prefix="replication-run-") as tmp:
+            result.save(tmp)
+            files = {p.name: p.read_bytes() for p in Path(tmp).iterdir() if p.is_file()}
+        iterations = int(result.table["length"].sum())
+        wall = float(result.table["wall_time_s"].iloc[-1]) if len(result.table) else 0.0
+        info = {
+            "key": spec.key,
+            "label": spec.label,
+            "wall_time_s": wall,
+            "iterations": iterations,
+            "iterations_per_s": iterations / wall if wall > 0 else math.nan,
+            "physics_steps": int(result.physics_steps),
+            "episodes_run": int(len(result.table)),
+            "diverged_at": result.diverged_at,
+            "batch_size": len(specs),
+            "batch_wall_time_s": batch_wall,
+            "host": socket.gethostname(),
+            "pid": os.getpid(),
+            "finished_unix": time.time(),
+        }
+        out.append({"key": spec.key, "files": files, "info": info})
+    return out
 
 
 def resolve_executor(executor: str | None, address: str | None, client) -> str:
@@ -104,33 +166,44 @@ def describe(kind: str, n_todo: int, n_workers: int | None, address: str | None,
     return f" on dask ({target})"
 
 
+def _handle_batch(batch: list[RunSpec], payloads, handle: Callable, n_workers: int) -> None:
+    """Hands each run of a finished batch to ``handle``, its info noting the executor's
+    number of workers (the parallelism the pipeline's physics floor divides by)."""
+    for spec, payload in zip(batch, payloads, strict=True):
+        handle(spec, {**payload, "info": {**payload["info"], "workers": n_workers}})
+
+
 def run_local(todo: list[RunSpec], n_workers: int | None, handle: Callable) -> Failures:
-    """Computes ``todo`` in this process or on a local pool; ``handle(spec, payload)``
-    is called in this process as each run finishes."""
+    """Computes ``todo`` in this process or on a local pool, in :func:`batches`;
+    ``handle(spec, payload)`` is called in this process for each run as its batch
+    finishes (each run is committed on its own)."""
     failures: Failures = []
-    n = max(1, min(workers(n_workers), len(todo)))
+    capacity = workers(n_workers)
+    n = max(1, min(capacity, len(todo)))
+    work = batches(todo, n)
     if n == 1:
-        for spec in todo:
+        for batch in work:
             try:
-                payload = compute(spec)
+                payloads = compute_batch(batch)
             except Exception as err:  # noqa: BLE001 - collected and re-raised by the sweep
-                failures.append((spec, err))
+                failures += [(spec, err) for spec in batch]
                 continue
-            handle(spec, payload)
+            _handle_batch(batch, payloads, handle, capacity)
         return failures
     ctx = multiprocessing.get_context("spawn")
+    n = min(n, len(work))
     with ProcessPoolExecutor(max_workers=n, mp_context=ctx) as pool:
-        pending = {pool.submit(compute, spec.to_dict()): spec for spec in todo}
+        pending = {pool.submit(compute_batch, [s.to_dict() for s in b]): b for b in work}
         try:
             while pending:
                 done, _ = wait(pending, return_when=FIRST_COMPLETED)
                 for fut in done:
-                    spec = pending.pop(fut)
+                    batch = pending.pop(fut)
                     err = fut.exception()
                     if err is not None:
-                        failures.append((spec, err))
+                        failures += [(spec, err) for spec in batch]
                     else:
-                        handle(spec, fut.result())
+                        _handle_batch(batch, fut.result(), handle, capacity)
         except BaseException:
             for fut in pending:
                 fut.cancel()
@@ -139,10 +212,17 @@ def run_local(todo: list[RunSpec], n_workers: int | None, handle: Callable) -> F
     return failures
 
 
+def dask_workers(client) -> int:
+    """The number of worker threads of a Dask cluster (at least 1)."""
+    info = client.scheduler_info().get("workers", {})
+    return max(1, sum(int(w.get("nthreads", 1)) for w in info.values()))
+
+
 def run_dask(
     todo: list[RunSpec], address: str | None, client, n_workers: int | None, handle: Callable
 ) -> Failures:
-    """Computes ``todo`` on Dask (a client, a scheduler address, or a local cluster)."""
+    """Computes ``todo`` on Dask (a client, a scheduler address, or a local cluster), in
+    the same :func:`batches` as local for the same number of workers."""
     from dask.distributed import Client, LocalCluster, as_completed  # optional: heavy import
 
     failures: Failures = []
@@ -161,18 +241,25 @@ def run_dask(
                     )
                 )
                 client = stack.enter_context(Client(cluster))
+        capacity = dask_workers(client)
+        work = batches(todo, capacity)
         futures = [
-            client.submit(compute, spec.to_dict(), key=f"replication-run-{spec.key}", pure=False)
-            for spec in todo
+            client.submit(
+                compute_batch,
+                [s.to_dict() for s in batch],
+                key="replication-batch-" + "-".join(s.key for s in batch)[:200],
+                pure=False,
+            )
+            for batch in work
         ]
-        by_key = {f.key: spec for f, spec in zip(futures, todo, strict=True)}
+        by_key = {f.key: batch for f, batch in zip(futures, work, strict=True)}
         try:
             for fut in as_completed(futures):
-                spec = by_key[fut.key]
+                batch = by_key[fut.key]
                 if fut.status == "error":
-                    failures.append((spec, fut.exception()))
+                    failures += [(spec, fut.exception()) for spec in batch]
                 else:
-                    handle(spec, fut.result())
+                    _handle_batch(batch, fut.result(), handle, capacity)
         except BaseException:
             client.cancel(futures)
             raise
@@ -180,12 +267,23 @@ def run_dask(
 
 
 class Progress:
-    """One line per finished run (logs, notebooks), or a tqdm bar on a terminal."""
+    """One progress bar per sweep: runs done of the total, training iterations per second
+    and the time left.
 
-    def __init__(self, label: str, total: int, cached: int, enabled: bool, where: str):
+    A text bar on stderr in a terminal and under ``make replicate`` (``text=True``: the
+    pipeline echoes its notebooks' stderr), a widget in JupyterLab (``tqdm.auto``);
+    nothing when disabled. One line before it says how many runs there are, how many
+    are cached and where the others go.
+    """
+
+    def __init__(
+        self, label: str, total: int, cached: int, enabled: bool, where: str, text: bool = False
+    ):
         self.label = f"[{label}] " if label else ""
         self.total, self.cached, self.done = total, cached, cached
         self.enabled = enabled
+        self.iterations = 0
+        self.t0 = time.perf_counter()
         self.bar = None
         if not enabled:
             return
@@ -194,24 +292,34 @@ class Progress:
             f"{self.label}sweep: {total} runs, {cached} cached, {todo} to compute{where}",
             flush=True,
         )
-        if todo and sys.stderr.isatty():
-            self.bar = tqdm(
-                total=total, initial=cached, desc=self.label.strip() or "sweep", unit="run"
+        if todo:
+            make = tqdm_std if text or not _in_notebook() else tqdm_auto
+            self.bar = make(
+                total=total,
+                initial=cached,
+                desc=self.label.strip() or "sweep",
+                unit="run",
+                file=sys.stderr,
+                mininterval=1.0,
+                dynamic_ncols=True,
             )
 
     def update(self, spec: RunSpec, info: Mapping[str, Any]) -> None:
         """One more run finished."""
         self.done += 1
-        if not self.enabled:
+        self.iterations += int(info.get("iterations", 0))
+        if self.bar is None:
             return
-        msg = f"{spec.label}: {info['wall_time_s']:.1f} s, {info['iterations_per_s']:.0f} it/s"
-        if self.bar is not None:
-            self.bar.set_postfix_str(msg[-60:])
-            self.bar.update(1)
-        else:
-            print(f"{self.label}{self.done}/{self.total} done: {msg}", flush=True)
+        rate = self.iterations / max(time.perf_counter() - self.t0, 1e-9)
+        self.bar.set_postfix_str(f"{rate:,.0f} it/s", refresh=False)
+        self.bar.update(1)
 
     def close(self) -> None:
         """Closes the bar, if any."""
         if self.bar is not None:
             self.bar.close()
+
+
+def _in_notebook() -> bool:
+    """True inside a Jupyter kernel (where ``tqdm.auto`` draws a widget)."""
+    return "ipykernel" in sys.modules

@@ -50,7 +50,7 @@ def run_sweep(
             ``address``) is set, else ``local``.
         workers: local processes (default ``$REPLICATION_WORKERS``, else one per core);
             for ``dask`` without a scheduler, the size of the local cluster started.
-        progress: print a line per finished run (a bar on a terminal).
+        progress: one progress bar for the sweep (runs done, iterations/s, time left).
         label: prefix of the progress lines (default: ``$REPLICATION_NOTEBOOK``).
         address: Dask scheduler address (default ``$DASK_SCHEDULER``).
         client: an existing ``dask.distributed.Client`` (implies ``dask``).
@@ -81,11 +81,15 @@ def run_sweep(
     cached = [k for k in unique if store.is_complete(root / k)]
     todo = [s for k, s in unique.items() if k not in set(cached)]
     where = executors.describe(kind, len(todo), workers, address, client)
-    bar = executors.Progress(label, len(unique), len(cached), progress, where)
+    # Under the pipeline (its notebook's name set), a text bar: it goes to make's stderr.
+    text = bool(os.environ.get(LABEL_ENV))
+    bar = executors.Progress(label, len(unique), len(cached), progress, where, text)
 
     computed: list[str] = []
 
     def handle(spec: RunSpec, payload: Mapping[str, Any]) -> None:
+        # When this process committed it (the pipeline's floor counts the runs it computed).
+        payload = {**payload, "info": {**payload["info"], "committed_unix": time.time()}}
         run_dir = store.commit(root, spec, payload)
         computed.append(spec.key)
         bar.update(spec, payload["info"])
