@@ -24,6 +24,7 @@ from pathlib import Path
 from typing import Any
 
 from replication import parameters, paths
+from replication.outputs import provenance, report
 from replication.paper import settings as paper
 from replication.runs.sweep import LABEL_ENV
 
@@ -146,6 +147,8 @@ def run(
         "started_unix": time.time(),
         "results": str(paths.results()),
     }
+    # B of the physics floor, measured in this run (and again at the end: the faster counts).
+    log["bare_step_us"] = provenance.bare_step_us(settings["scenario"])
     _write_log(log)
     for i, name in enumerate(names, 1):
         print(f"\n=== [{i}/{len(names)}] {name} ===", flush=True)
@@ -155,6 +158,12 @@ def run(
         log["total_s"] = time.perf_counter() - t0
         _write_log(log)
         print(f"=== [{i}/{len(names)}] {name}: {log['notebooks'][name]:.1f} s ===", flush=True)
+    log["bare_step_us"] = min(log["bare_step_us"], provenance.bare_step_us(settings["scenario"]))
+    log["total_s"] = time.perf_counter() - t0
+    log["floor"] = provenance.floor(log, wall_s=log["total_s"])
+    _write_log(log)
+    if "06_report" in names and log["floor"] is not None:
+        report.update_floor(log["floor"])  # the report's line, with the final wall time
     return log
 
 
@@ -215,7 +224,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     print(f"replicate: {settings} -> {paths.results()}", flush=True)
     t0 = time.perf_counter()
     try:
-        run(settings, only=args.only, stream=not args.quiet)
+        log = run(settings, only=args.only, stream=not args.quiet)
     except Exception as err:  # noqa: BLE001 - report where to look, then fail
         print(
             f"\nreplicate FAILED after {time.perf_counter() - t0:.0f} s: {type(err).__name__}: {err}",
@@ -229,6 +238,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     total = time.perf_counter() - t0
     print("\n" + where())
     print(f"total wall time: {total:.0f} s ({total / 60:.1f} min)")
+    if log.get("floor") is not None:
+        print(provenance.floor_line(log["floor"]))
     return 0
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import hashlib
+import json
 import math
 import re
 
@@ -321,3 +322,33 @@ def test_the_deviations_of_learnable_are_stated_from_the_ablation_runs(training,
     assert "28-215" in body and "| paper | 1 | 12 | False |" in body
     # Without runs, no number is claimed.
     assert "(no ablation runs given)" in report.build(claims)
+
+
+def test_the_physics_floor_counts_the_runs_computed_in_this_pipeline_run(tmp_path):
+    root = tmp_path / "runs"
+    committed = [("a" * 12, 100.0, 1_000_000), ("b" * 12, 200.0, 3_000_000), ("c" * 12, 10.0, 7)]
+    for key, t, steps in committed:  # the last one was committed before the pipeline started
+        d = root / key
+        d.mkdir(parents=True)
+        (d / "meta.json").write_text("{}")
+        info = {"committed_unix": t, "physics_steps": steps, "workers": 2}
+        (d / "run.json").write_text(json.dumps(info))
+    log = {"bare_step_us": 4.0, "started_unix": 50.0}
+    fl = provenance.floor(log, wall_s=12.0, root=root)
+    assert (fl["physics_steps"], fl["workers"], fl["runs"]) == (4_000_000, 2, 2)
+    assert fl["floor_s"] == pytest.approx(8.0) and fl["wall_over_floor"] == pytest.approx(1.5)
+    line = provenance.floor_line(fl)
+    assert line == (
+        "physics floor: 8 s (4,000,000 physics steps × 4.00 µs per bare step ÷ 2 workers); "
+        "wall/floor: 1.50"
+    )
+    assert provenance.floor({"started_unix": 50.0}) is None  # no B measured: no line
+    md = tmp_path / "REPORT.md"
+    md.write_text("## Provenance\n\n- physics floor: 1 s (old); wall/floor: 9.00\n- packages: x\n")
+    assert report.update_floor(fl, md)
+    assert md.read_text() == f"## Provenance\n\n- {line}\n- packages: x\n"
+
+
+def test_bare_step_timing_is_a_few_microseconds():
+    b = provenance.bare_step_us("learnable", iterations=2000, rounds=1)
+    assert 0.1 < b < 1000.0

@@ -1,5 +1,12 @@
-"""Provenance: the commit, the lock's hash, package versions, the machine, and the sweep's
-and the pipeline's timings, for the report."""
+"""Provenance: the commit, the lock's hash, package versions, the machine, the sweep's and
+the pipeline's timings, and the pipeline's physics floor, for the report.
+
+The physics floor of a pipeline run is the time its runs' physics alone would take on
+its workers: ``F = N x B / W``, with N the MuJoCo steps of the runs it computed (each
+run counts its own, :attr:`replication.train.TrainResult.physics_steps`), B the time of
+one bare ``mj_step`` measured in the same run (:func:`bare_step_us`) and W the workers.
+``wall / F`` says how far the pipeline is from it.
+"""
 
 from __future__ import annotations
 
@@ -11,12 +18,17 @@ import math
 import os
 import platform
 import subprocess
+import time
 from collections.abc import Mapping, Sequence
 from typing import Any
 
+import mujoco
+import numpy as np
 import pandas as pd
 
-from replication import paths
+from replication import env, paths
+from replication.agents import QLearningAgent, QLearningConfig
+from replication.runs import executors, store
 
 PACKAGES = (
     "mujoco",
@@ -88,7 +100,92 @@ def provenance(
         }
     if pipeline:
         out["pipeline"] = dict(pipeline)
+        fl = floor(pipeline)
+        if fl is not None:
+            out["floor"] = fl
     return out
+
+
+def bare_step_us(scenario: str = "learnable", iterations: int = 40_000, rounds: int = 3) -> float:
+    """B: microseconds per bare ``mj_step`` of a scenario's model, measured now, on the
+    kind of physics training simulates.
+
+    A Q-learning run (the paper's learner and defaults, seed 0) is trained until
+    ``iterations`` iterations, recording each episode's start state and the servo
+    targets it set; that physics is then replayed with ``mj_step`` alone (as
+    ``bench/train_speed.py``'s bare loop does), ``rounds`` times, and the fastest round
+    counts (a floor). About a second.
+    """
+    e = env.load(scenario, seed=0)
+    data = e.physics.data
+    starts, targets = [], []
+    advance, reset = e.advance, e.reset_reading
+
+    def recorded_advance(v):
+        out = advance(v)
+        targets[-1].append(float(data.ctrl[0]))
+        return out
+
+    def recorded_reset():
+        r = reset()
+        starts.append(e.physics.get_state().copy())
+        targets.append([])
+        return r
+
+    e.advance, e.reset_reading = recorded_advance, recorded_reset
+    agent = QLearningAgent(QLearningConfig(), np.random.default_rng(0), e.scenario.max_iterations)
+    episode = 0
+    while sum(map(len, targets)) < iterations:
+        agent.run_episode(e, episode, 1500)
+        episode += 1
+    m, d = e.physics.model.ptr, data.ptr
+    nstep, step, ctrl = e.scenario.control_period, mujoco.mj_step, data.ctrl
+    best, n = float("inf"), sum(map(len, targets))
+    for _ in range(rounds):
+        t0 = time.perf_counter()
+        for start, episode_targets in zip(starts, targets, strict=True):
+            e.physics.set_state(start)
+            for c in episode_targets:
+                ctrl[0] = ctrl[1] = c
+                step(m, d, nstep)
+        best = min(best, time.perf_counter() - t0)
+    return best / (n * nstep) * 1e6
+
+
+def floor(log: Mapping[str, Any], wall_s: float | None = None, root=None) -> dict | None:
+    """The physics floor of the pipeline run a log describes (None without a measured B).
+
+    N sums ``physics_steps`` over the runs committed since the pipeline started; W is the
+    executors' number of workers they report (else the local default); ``wall_s``
+    defaults to the time since the pipeline started.
+    """
+    b = log.get("bare_step_us")
+    started = log.get("started_unix")
+    if b is None or started is None:
+        return None
+    infos = store.committed_since(float(started), root)
+    n = sum(int(i.get("physics_steps", 0)) for i in infos)
+    w = max((int(i.get("workers", 0)) for i in infos), default=0) or executors.workers(None)
+    wall = float(wall_s) if wall_s is not None else time.time() - float(started)
+    f = n * float(b) * 1e-6 / w
+    return {
+        "floor_s": f,
+        "physics_steps": n,
+        "bare_step_us": float(b),
+        "workers": w,
+        "wall_s": wall,
+        "wall_over_floor": wall / f if f > 0 else math.nan,
+        "runs": len(infos),
+    }
+
+
+def floor_line(fl: Mapping[str, Any]) -> str:
+    """``physics floor: F s (N physics steps x B us per bare step / W workers); wall/floor: R``."""
+    return (
+        f"physics floor: {fl['floor_s']:.0f} s ({fl['physics_steps']:,} physics steps × "
+        f"{fl['bare_step_us']:.2f} µs per bare step ÷ {fl['workers']} workers); "
+        f"wall/floor: {fl['wall_over_floor']:.2f}"
+    )
 
 
 def read_pipeline_log() -> dict[str, Any]:

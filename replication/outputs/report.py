@@ -19,6 +19,7 @@ from replication import evidence, paths, scenarios
 from replication.analysis.display import fmt
 from replication.analysis.measures import identical_across, run_summary
 from replication.analysis.stats import APPROX, MIN_SEEDS, N_BOOT, VERDICTS
+from replication.outputs import provenance
 from replication.paper import discrepancies
 from replication.paper.settings import ITERATIONS
 
@@ -165,6 +166,7 @@ def build(
         pkgs = prov.pop("packages", {})
         sweep_info = prov.pop("sweep", None)
         pipe = prov.pop("pipeline", None)
+        fl = prov.pop("floor", None)
         out += ["## Provenance", ""]
         out += [f"- {k.replace('_', ' ')}: `{v}`" for k, v in prov.items()]
         if sweep_info:
@@ -177,6 +179,8 @@ def build(
             total = pipe.get("total_s")
             steps = ", ".join(f"{k} {v:.0f} s" for k, v in pipe.get("notebooks", {}).items())
             out.append(f"- pipeline: {steps}" + (f"; total {total:.0f} s" if total else ""))
+        if fl:
+            out.append(f"- {provenance.floor_line(fl)}")
         out.append("- packages: " + ", ".join(f"{k} {v}" for k, v in pkgs.items()))
         out.append("")
     return "\n".join(out)
@@ -188,6 +192,22 @@ def write(text: str, path: str | Path | None = None) -> Path:
     p.parent.mkdir(parents=True, exist_ok=True)
     p.write_text(text)
     return p
+
+
+def update_floor(fl: Mapping[str, Any], path: str | Path | None = None) -> bool:
+    """Rewrites the report's physics-floor line with ``fl`` (the pipeline does, once its
+    total wall time is known); False if the report has no such line."""
+    p = Path(path) if path is not None else paths.report()
+    if not p.is_file():
+        return False
+    lines = p.read_text().split("\n")
+    prefix = "- physics floor: "
+    hit = [i for i, line in enumerate(lines) if line.startswith(prefix)]
+    for i in hit:
+        lines[i] = f"- {provenance.floor_line(fl)}"
+    if hit:
+        p.write_text("\n".join(lines))
+    return bool(hit)
 
 
 def _evidence(ablation: pd.DataFrame | None, timing: pd.DataFrame | None) -> list[str]:

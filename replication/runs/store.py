@@ -182,6 +182,26 @@ def run_info(specs: Sequence[RunSpec], root: str | Path | None = None) -> pd.Dat
     return pd.DataFrame(rows)
 
 
+def committed_since(t_unix: float, root: str | Path | None = None) -> list[dict[str, Any]]:
+    """``run.json`` of every run this store committed at or after ``t_unix`` (the runs a
+    pipeline run computed, whatever their settings)."""
+    root = _root(root)
+    out = []
+    if not root.is_dir():
+        return out
+    for d in sorted(root.iterdir()):
+        f = d / "run.json"
+        if not (is_complete(d) and f.is_file()):
+            continue
+        try:
+            info = json.loads(f.read_text())
+        except json.JSONDecodeError:
+            continue
+        if float(info.get("committed_unix", -1.0)) >= t_unix:
+            out.append(info)
+    return out
+
+
 def load_state(spec: RunSpec, root: str | Path | None = None) -> dict:
     """The final agent state of a finished run (numpy arrays or a torch state dict)."""
     d = run_dir(spec, root)
