@@ -3,17 +3,21 @@
 Prints iterations/s of
   (a) a bare ``mj_step(nstep=control_period)`` loop over the same compiled model that
       replays, per learner, the very episodes that learner's training ran (same start
-      states, same servo targets), so both sides simulate the same physics,
-  (b) Q-learning training (``train.train('qlearning')``),
-  (c) DQN training with the authors' recipe (``train.train('dqn')``),
-  (d) DQN training with the standard options (target network, Huber, 20 updates/episode),
-  (e) Stable-Baselines3's DQN on the Gymnasium adapter of the same scenario,
-and the ratios (b)/(a), (c)/(a), (d)/(a), (c)/(e). Rounds are interleaved and the median
-of each is reported, because the machine is shared and noisy.
+      states, same servo targets, every run of a batch), so both sides simulate the
+      same physics,
+  (b) Q-learning training (one run, ``train.run``),
+  (c) DQN training with the authors' recipe, 5 seeds batched (``train.run_batch``),
+  (d) DQN training with the standard options (target network, Huber, 20 updates per
+      episode), 5 seeds batched,
+  (e) Stable-Baselines3's DQN on the Gymnasium adapter of the same scenario (the peer),
+and the ratios (b)/(a), (c)/(a), (d)/(a), (c)/(e), (d)/(e). Rounds are interleaved and
+the median of each is reported, because the machine is shared and noisy.
 
     .venv/bin/python bench/train_speed.py --scenario learnable --episodes 1500 --rounds 3
 
-Goals (issue 3): Q-learning >= 0.8 x bare physics; DQN >= 0.5 x bare; DQN >= 20 x SB3.
+Goals (issue 9): Q-learning >= 0.8 x bare; DQN with the standard options, batched over
+5 seeds, >= 0.3 x bare; the authors' recipe >= 0.5 x bare where its episodes are long
+(``original-code``); DQN >= 20 x SB3.
 """
 
 from __future__ import annotations
@@ -25,63 +29,74 @@ import time
 import mujoco
 
 from replication import env, scenarios, train
-from replication.agents import STANDARD_DQN
+from replication.agents import STANDARD_DQN, make_config
+
+SEEDS = (0, 1, 2, 3, 4)
 
 
 class _Recorder:
-    """Wraps ``env.load`` so a training run logs each episode's start state and servo
-    targets; :func:`bare` then replays exactly that physics without the learner."""
+    """Wraps ``env.load`` so that every environment a training makes logs each of its
+    episodes' start state and servo targets; :func:`bare` replays exactly that physics."""
 
     def __init__(self):
-        self.starts: list = []
-        self.ctrls: list[list[float]] = []
-        self.env = None
+        self.episodes: list[tuple] = []  # (start state, servo targets) of every episode
+        self.scenario = None
+
+    @property
+    def iterations(self) -> int:
+        """Iterations of every recorded episode."""
+        return sum(len(targets) for _, targets in self.episodes)
 
     def load(self, *args, **kwargs):
         e = _LOAD(*args, **kwargs)
+        self.scenario = e.scenario
         adv, reset = e.advance, e.reset_reading
         ctrl = e.physics.data.ctrl
+        current: list[list[float]] = []
 
         def advance(v):
             out = adv(v)
-            self.ctrls[-1].append(float(ctrl[0]))
+            current[-1].append(float(ctrl[0]))
             return out
 
         def reset_reading():
             r = reset()
-            self.starts.append(e.physics.get_state().copy())
-            self.ctrls.append([])
+            current.append([])
+            self.episodes.append((e.physics.get_state().copy(), current[-1]))
             return r
 
         e.advance, e.reset_reading = advance, reset_reading
-        self.env = e
         return e
 
 
 _LOAD = env.load
 
 
-def record(kind: str, scenario: str, episodes: int, **fields) -> _Recorder:
-    """Runs one training with the recorder in place (not timed)."""
+def _runs(cfg, scenario, episodes: int, seeds) -> list[train.Run]:
+    return [train.Run(cfg, scenario, episodes, s) for s in seeds]
+
+
+def record(runs: list[train.Run]) -> _Recorder:
+    """Trains the runs once with the recorder in place (not timed)."""
     rec = _Recorder()
     train.env_mod.load = rec.load
     try:
-        train.train(kind, scenario=scenario, episodes=episodes, seed=0, **fields)
+        train.run_batch(runs)
     finally:
         train.env_mod.load = _LOAD
     return rec
 
 
 def bare(rec: _Recorder) -> float:
-    """Iterations/s of mj_step alone over the recorded run: same starts, same targets."""
-    e = env.load(rec.env.scenario, seed=0)
+    """Iterations/s of mj_step alone over the recorded runs: same starts, same targets."""
+    e = env.load(rec.scenario, seed=0)
     m, d = e.physics.model.ptr, e.physics.data.ptr
     ctrl = e.physics.data.ctrl
-    nstep = e.scenario.control_period
+    nstep = rec.scenario.control_period
     step = mujoco.mj_step
     n = 0
     t = time.perf_counter()
-    for start, targets in zip(rec.starts, rec.ctrls, strict=True):
+    for start, targets in rec.episodes:
         e.physics.set_state(start)
         for c in targets:
             ctrl[0] = ctrl[1] = c
@@ -90,13 +105,15 @@ def bare(rec: _Recorder) -> float:
     return n / (time.perf_counter() - t)
 
 
-def trained(kind: str, scenario: str, episodes: int, **fields) -> tuple[float, float]:
-    """(iterations/s, mean episode length) of one training run."""
+def trained(runs: list[train.Run], rec: _Recorder) -> tuple[float, float]:
+    """(iterations/s, mean episode length) of training the runs as one batch; the
+    iterations are the recorder's (every iteration the runs simulate, the DQN's
+    pre-fill included), so both sides of a ratio count the same physics."""
     t = time.perf_counter()
-    r = train.train(kind, scenario=scenario, episodes=episodes, seed=0, **fields)
+    results = train.run_batch(runs)
     dt = time.perf_counter() - t
-    n = int(r.table["length"].sum())
-    return n / dt, n / len(r.table)
+    n = sum(int(r.table["length"].sum()) for r in results)
+    return rec.iterations / dt, n / sum(len(r.table) for r in results)
 
 
 def sb3(scenario: str, steps: int) -> float:
@@ -122,39 +139,46 @@ def main() -> None:
     p.add_argument("--sb3-steps", type=int, default=5000)
     p.add_argument("--rounds", type=int, default=3)
     a = p.parse_args()
+    sc = scenarios.get(a.scenario)
+    dqn = {"hidden": (40, 40), "gamma": 0.9, "alpha": 0.7}  # Fig. 7's network (notebook)
+    learners = {
+        "q": _runs(make_config("qlearning", alpha=0.8), sc, a.episodes, SEEDS[:1]),
+        "dqn": _runs(make_config("dqn", **dqn), sc, a.episodes, SEEDS),
+        "dqn_std": _runs(make_config("dqn", **dqn, **STANDARD_DQN), sc, a.episodes, SEEDS),
+    }
     keys = ("q", "bare_q", "dqn", "bare_dqn", "dqn_std", "bare_dqn_std", "sb3")
     res: dict[str, list[float]] = {k: [] for k in keys}
     lengths: dict[str, float] = {}
-    runs = {"q": ("qlearning", {}), "dqn": ("dqn", {}), "dqn_std": ("dqn", STANDARD_DQN)}
-    recs = {k: record(kind, a.scenario, a.episodes, **f) for k, (kind, f) in runs.items()}
+    recs = {k: record(runs) for k, runs in learners.items()}
     for r in range(a.rounds):
-        for k, (kind, f) in runs.items():
-            speed, lengths[k] = trained(kind, a.scenario, a.episodes, **f)
+        for k, runs in learners.items():
+            speed, lengths[k] = trained(runs, recs[k])
             res[k].append(speed)
             res["bare_" + k].append(bare(recs[k]))
         res["sb3"].append(sb3(a.scenario, a.sb3_steps))
         print(
-            f"round {r + 1}/{a.rounds}: " + ", ".join(f"{k} {v[-1]:,.0f}" for k, v in res.items())
+            f"round {r + 1}/{a.rounds}: " + ", ".join(f"{k} {v[-1]:,.0f}" for k, v in res.items()),
+            flush=True,
         )
     med = {k: statistics.median(v) for k, v in res.items()}
     print(f"\nscenario {a.scenario}, {a.episodes} episodes, median of {a.rounds} rounds")
-    print(f"{'loop':<34}{'iterations/s':>14}{'mean ep. length':>18}")
+    print(f"{'loop':<46}{'iterations/s':>14}{'mean ep. length':>18}")
     labels = {
-        "q": "(b) Q-learning training",
+        "q": "(b) Q-learning training (1 run)",
         "bare_q": "    (a) bare mj_step, same physics",
-        "dqn": "(c) DQN training, authors' recipe",
+        "dqn": "(c) DQN, authors' recipe, 5 seeds batched",
         "bare_dqn": "    (a) bare mj_step, same physics",
-        "dqn_std": "(d) DQN training, standard options",
+        "dqn_std": "(d) DQN, standard options, 5 seeds batched",
         "bare_dqn_std": "    (a) bare mj_step, same physics",
         "sb3": "(e) Stable-Baselines3 DQN (Gym)",
     }
     for k, label in labels.items():
-        print(f"{label:<38}{med[k]:>14,.0f}{lengths.get(k, float('nan')):>18.1f}")
+        print(f"{label:<46}{med[k]:>14,.0f}{lengths.get(k, float('nan')):>18.1f}")
     print(f"\n(b)/(a) = {med['q'] / med['bare_q']:.2f}   goal >= 0.8")
-    print(f"(c)/(a) = {med['dqn'] / med['bare_dqn']:.2f}   goal >= 0.5")
-    print(f"(d)/(a) = {med['dqn_std'] / med['bare_dqn_std']:.2f}")
+    print(f"(c)/(a) = {med['dqn'] / med['bare_dqn']:.2f}   goal >= 0.5 where episodes are long")
+    print(f"(d)/(a) = {med['dqn_std'] / med['bare_dqn_std']:.2f}   goal >= 0.3")
     print(f"(c)/(e) = {med['dqn'] / med['sb3']:.1f}    goal >= 20")
-    print(f"(d)/(e) = {med['dqn_std'] / med['sb3']:.1f}")
+    print(f"(d)/(e) = {med['dqn_std'] / med['sb3']:.1f}    goal >= 20")
 
 
 if __name__ == "__main__":
