@@ -721,26 +721,23 @@ def _layers(flat: torch.Tensor, shapes) -> list[tuple[torch.Tensor, torch.Tensor
     return out
 
 
-def _forward(layers, x: torch.Tensor) -> tuple[list[torch.Tensor], list[torch.Tensor]]:
-    """Pre-activations and layer inputs of stacked networks for inputs ``x`` (R, n, 1).
+def _forward(layers, x: torch.Tensor) -> tuple[torch.Tensor, list[torch.Tensor]]:
+    """Q values (R, n, A) of stacked networks for inputs ``x`` (R, n, 1), and each
+    layer's input (what the backward pass needs).
 
-    The first layer (one input) is an elementwise product; the others are ``bmm`` plus
-    the bias. Each run's numbers come from its own slice only, in the same operations
-    whatever the batch (``tests/test_batch.py`` checks alone = in a batch, bit for bit).
+    The first layer (one input) is an elementwise product; the others are ``bmm``, then
+    the bias added and ReLU applied in place. Each run's numbers come from its own slice
+    only, in the same operations whatever the batch (``tests/test_batch.py`` checks
+    alone = in a batch, bit for bit).
     """
     w, b = layers[0]
-    z = x * w.transpose(1, 2) + b.unsqueeze(1)
-    zs, hs = [z], [x]
+    z = (x * w.transpose(1, 2)).add_(b.unsqueeze(1))
+    hs = [x]
     for w, b in layers[1:]:
-        h = torch.relu(z)
+        h = z.relu_()
         hs.append(h)
-        z = torch.bmm(h, w.transpose(1, 2)) + b.unsqueeze(1)
-        zs.append(z)
-    return zs, hs
-
-
-def _q_values(layers, x: torch.Tensor) -> torch.Tensor:
-    return _forward(layers, x)[0][-1]
+        z = torch.bmm(h, w.transpose(1, 2)).add_(b.unsqueeze(1))
+    return z, hs
 
 
 def _loss_and_grad(loss: str, q: torch.Tensor, y: torch.Tensor):
@@ -906,11 +903,31 @@ class DQNBatch:
         if not todo:
             return
         todo.sort(key=lambda t: t[0].row)
-        for k in range(max(n for _, n in todo)):
-            self.train_step([a for a, n in todo if n > k])
+        counts = {n for _, n in todo}
+        if len(counts) == 1:  # the usual case: every run's minibatches drawn up front
+            members = [a for a, _ in todo]
+            drawn = self.minibatches(members, counts.pop())
+            for batch in zip(*drawn, strict=True):
+                self.train_step(members, batch)
+        else:
+            for k in range(max(n for _, n in todo)):
+                self.train_step([a for a, n in todo if n > k])
         for a, _ in todo:
             if a.is_finite():
                 a._refresh_policy()
+
+    def minibatches(self, agents: Sequence[DQNAgent], n: int) -> tuple[torch.Tensor, ...]:
+        """``n`` minibatches of each run, drawn as :meth:`minibatch` draws them one at a
+        time (each run's generator, in order: nothing else draws from it between the
+        updates of one loop): s, a, r, s', done, each (n, R, batch)."""
+        size = self.batch
+        fields = [[], [], [], [], []]
+        for ag in agents:
+            mem = ag.memory
+            j = np.stack([mem.sample(ag.rng, size) for _ in range(n)])
+            for out, f in zip(fields, (mem.s, mem.a, mem.r, mem.s2, mem.done), strict=True):
+                out.append(f[j])
+        return tuple(torch.from_numpy(np.stack(f, axis=1)) for f in fields)
 
     def minibatch(self, agents: Sequence[DQNAgent]) -> tuple[torch.Tensor, ...]:
         """Each run's sampled experiences, stacked: s, a, r, s', done, each (R, batch)."""
@@ -942,16 +959,13 @@ class DQNBatch:
         x, x2 = s.unsqueeze(2), s2.unsqueeze(2)
         n, size = s.shape
         if self.target is None:  # bootstrap from the network itself
-            zs, hs = _forward(_layers(flat, self.shapes), torch.cat((x, x2), dim=1))
-            q2 = zs[-1][:, size:]
-            zs, hs = [z[:, :size] for z in zs], [h[:, :size] for h in hs]
+            q, hs = _forward(_layers(flat, self.shapes), torch.cat((x, x2), dim=1))
+            q, q2, hs = q[:, :size], q[:, size:], [h[:, :size] for h in hs]
         else:
             tgt = self.target if rows is None else self.target[rows]
             both = torch.cat((flat, tgt))
-            zs, hs = _forward(_layers(both, self.shapes), torch.cat((x, x2)))
-            q2 = zs[-1][n:]
-            zs, hs = [z[:n] for z in zs], [h[:n] for h in hs]
-        q = zs[-1]
+            q, hs = _forward(_layers(both, self.shapes), torch.cat((x, x2)))
+            q, q2, hs = q[:n], q[n:], [h[:n] for h in hs]
         ret = torch.where(done, r, r + gamma * q2.amax(2))
         a = act.unsqueeze(2)
         if self.rule == "authors":
@@ -959,15 +973,18 @@ class DQNBatch:
             val = q.gather(2, a) + alpha.unsqueeze(2) * ret.unsqueeze(2)
         else:
             val = ret.unsqueeze(2)
-        return x, q.scatter(2, a, val), (zs, hs)
+        return x, q.scatter(2, a, val), (q, hs)
 
-    def train_step(self, agents: Sequence[DQNAgent]) -> None:
+    def train_step(self, agents: Sequence[DQNAgent], batch: tuple | None = None) -> None:
         """One minibatch update of each run in ``agents`` (sorted by row), fitted in
-        ``fit_batch`` chunks with one Adam step each (Keras' ``fit``)."""
+        ``fit_batch`` chunks with one Adam step each (Keras' ``fit``); ``batch``: the
+        runs' minibatch if already drawn (else :meth:`minibatch` draws it)."""
         full = len(agents) == len(self.agents)
         rows = None if full else torch.tensor([a.row for a in agents])
+        if batch is None:
+            batch = self.minibatch(agents)
         # Targets from the weights before the fit, as Keras computes them.
-        x, y, (zs, hs) = self.targets(rows, self.minibatch(agents))
+        x, y, (q, hs) = self.targets(rows, batch)
         flat, m, v = (
             (self.flat, self.m, self.v) if full else (t[rows] for t in (self.flat, self.m, self.v))
         )
@@ -978,10 +995,10 @@ class DQNBatch:
         for start in range(0, self.batch, fit):
             chunk = slice(start, start + fit)
             if start:  # the first chunk's forward pass is the targets' (same weights)
-                zs, hs = _forward(layers, x[:, chunk])
+                q, hs = _forward(layers, x[:, chunk])
             else:
-                zs, hs = [z[:, chunk] for z in zs], [h[:, chunk] for h in hs]
-            loss, dq = _loss_and_grad(self.loss, zs[-1], y[:, chunk])
+                q, hs = q[:, chunk], [h[:, chunk] for h in hs]
+            loss, dq = _loss_and_grad(self.loss, q, y[:, chunk])
             g = _backward(layers, hs, dq)
             total += loss * dq.shape[1]
             corr, lr = [], []

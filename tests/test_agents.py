@@ -323,8 +323,8 @@ def test_the_hand_written_gradient_equals_autograd(loss):
     x = torch.from_numpy(rng.uniform(-5, 5, (1, 40, 1)))
     y = torch.from_numpy(rng.normal(0.0, 2.0, (1, 40, 10)))  # away from Q: no sign ties
     layers = agents._layers(ag.batch.flat, ag.batch.shapes)
-    zs, hs = agents._forward(layers, x)
-    value, dq = agents._loss_and_grad(loss, zs[-1], y)
+    q, hs = agents._forward(layers, x)
+    value, dq = agents._loss_and_grad(loss, q, y)
     grad = agents._backward(layers, hs, dq)[0]
     fn = {"l1": torch.nn.L1Loss(), "huber": torch.nn.SmoothL1Loss(), "mse": torch.nn.MSELoss()}
     ref = fn[loss](net(x[0]), y[0])

@@ -57,6 +57,14 @@ def test_a_run_leaving_the_batch_early_changes_nothing_for_it_or_the_others():
         )
 
 
+def test_updates_after_every_step_are_per_run_inside_a_batch():
+    # updates_per_step > 0 updates one run's rows mid-episode (a subset of the batch)
+    cfg = make_config("dqn", hidden=(8, 8), prefill=100, memory=200, batch=20, updates_per_step=1)
+    sc = scenarios.get("learnable", max_iterations=30)
+    batch = train.run_batch([train.Run(cfg, sc, 4, s) for s in (5, 6, 7)])
+    assert_same_run(train.run(cfg, sc, 4, 6), batch[1])
+
+
 def test_runs_of_different_kinds_and_shapes_share_one_call():
     runs = [
         train.Run(CONFIGS["dqn authors 40x40"], SC, 5, 1),
@@ -86,9 +94,9 @@ def test_batched_kernels_are_bit_identical_for_any_batch_size_and_position():
 
         def step(f, xx, yy, shapes=shapes):
             layers = agents._layers(f, shapes)
-            zs, hs = agents._forward(layers, xx)
-            loss, dq = agents._loss_and_grad("huber", zs[-1], yy)
-            return zs[-1], loss, agents._backward(layers, hs, dq)
+            q, hs = agents._forward(layers, xx)
+            loss, dq = agents._loss_and_grad("huber", q, yy)
+            return q, loss, agents._backward(layers, hs, dq)
 
         full = step(flat, x, y)
         for i in (0, 4, 5):
