@@ -43,7 +43,7 @@ format: $(STAMP)  ## ruff format + autofix
 lock:  ## regenerate environment.lock from pyproject.toml
 	$(PYTHON) tools/lock.py
 
-bench: $(STAMP)  ## speed benchmarks (ratios measured side by side; a few minutes)
+bench: $(STAMP)  ## speed benchmarks (ratios measured side by side; about half an hour)
 	$(PY) bench/env_speed.py
 	$(PY) bench/train_speed.py --scenario learnable
 	$(PY) bench/train_speed.py --scenario original-code

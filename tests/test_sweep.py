@@ -267,9 +267,10 @@ def test_runs_go_to_workers_in_batches_of_one_network_shape():
     assert [len(b) for b in work] == [3, 3, 1, 1, 1]  # DQN first, split over the workers
     assert work[0] + work[1] == dqn and work[2] == other and work[3:] == [[q[0]], [q[1]]]
     assert executors.batches(q + dqn + other, 2) == work  # depends on the specs alone
-    assert [len(b) for b in executors.batches(dqn, 1)] == [6]
-    many = grid("dqn", seeds=list(range(40)), hidden=(8, 8), **TINY)
-    assert max(len(b) for b in executors.batches(many, 2)) <= executors.MAX_BATCH
+    assert [len(b) for b in executors.batches(dqn, 1)] == [3, 3]  # about TARGET_BATCH each
+    many = grid("dqn", seeds=list(range(15)), hidden=(8, 8), **TINY)
+    assert [len(b) for b in executors.batches(many, 2)] == [4, 4, 4, 3]  # 2 rounds of 2
+    assert max(len(b) for b in executors.batches(many * 3, 1)) <= executors.MAX_BATCH
 
 
 def test_dask_executor_gives_the_local_table(tmp_path):

@@ -48,6 +48,10 @@ _TRAIN_LOCK = threading.Lock()
 Failures = list[tuple[RunSpec, BaseException]]
 
 
+#: About this many runs make one batch: a batched update's cost per run hardly falls
+#: beyond it (measured: 0.51 ms per network alone, 0.24 in a batch of 5, 0.22 of 15, for
+#: one standard-options update of 2 x 40), and smaller batches balance the workers' load.
+TARGET_BATCH = 5
 #: At most this many runs go to a worker as one batch.
 MAX_BATCH = 16
 
@@ -58,8 +62,9 @@ def batches(todo: Sequence[RunSpec], n_workers: int) -> list[list[RunSpec]]:
 
     DQN runs of one :func:`replication.train.group_key` (a network shape and minibatch
     recipe; alpha, gamma, seeds and scenarios may differ) are split into near-equal
-    batches, at least one per worker and at most :data:`MAX_BATCH` runs each, so that
-    their updates are batched and every worker gets a share. Q-learning runs have
+    batches of about :data:`TARGET_BATCH` runs (at most :data:`MAX_BATCH`), their number
+    a multiple of the workers', so that their updates are batched and the workers share
+    them evenly. Q-learning runs have
     nothing to share: one run per batch, which balances the load best. DQN batches come
     first (the longest), the most updates per episode first; the order of runs inside
     a group is kept. The grouping depends only on the specs and ``n_workers``.
@@ -72,7 +77,9 @@ def batches(todo: Sequence[RunSpec], n_workers: int) -> list[list[RunSpec]]:
         if key[0] != "dqn":
             out += [[s] for s in specs]
             continue
-        n = max(math.ceil(len(specs) / MAX_BATCH), min(max(1, n_workers), len(specs)))
+        w = max(1, n_workers)
+        n = min(len(specs), w * math.ceil(len(specs) / (w * TARGET_BATCH)))
+        n = max(n, math.ceil(len(specs) / MAX_BATCH))
         size, extra = divmod(len(specs), n)
         start = 0
         for i in range(n):
