@@ -174,11 +174,18 @@ def main() -> None:
     }
     for k, label in labels.items():
         print(f"{label:<46}{med[k]:>14,.0f}{lengths.get(k, float('nan')):>18.1f}")
-    print(f"\n(b)/(a) = {med['q'] / med['bare_q']:.2f}   goal >= 0.8")
-    print(f"(c)/(a) = {med['dqn'] / med['bare_dqn']:.2f}   goal >= 0.5 where episodes are long")
-    print(f"(d)/(a) = {med['dqn_std'] / med['bare_dqn_std']:.2f}   goal >= 0.3")
-    print(f"(c)/(e) = {med['dqn'] / med['sb3']:.1f}    goal >= 20")
-    print(f"(d)/(e) = {med['dqn_std'] / med['sb3']:.1f}    goal >= 20")
+
+    # Each ratio: the median over rounds of that round's ratio (its two sides ran back
+    # to back), with the rounds' range.
+    def ratio(num: str, den: str) -> str:
+        r = [x / y for x, y in zip(res[num], res[den], strict=True)]
+        return f"{statistics.median(r):.2f} (rounds {min(r):.2f}-{max(r):.2f})"
+
+    print(f"\n(b)/(a) = {ratio('q', 'bare_q')}   goal >= 0.8")
+    print(f"(c)/(a) = {ratio('dqn', 'bare_dqn')}   goal >= 0.5 where episodes are long")
+    print(f"(d)/(a) = {ratio('dqn_std', 'bare_dqn_std')}   goal >= 0.3")
+    print(f"(c)/(e) = {ratio('dqn', 'sb3')}   goal >= 20")
+    print(f"(d)/(e) = {ratio('dqn_std', 'sb3')}   goal >= 20")
 
 
 if __name__ == "__main__":
