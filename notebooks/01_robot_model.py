@@ -31,13 +31,16 @@ render_height: int = 480  # Fig. 2 render height, pixels
 # %%
 from replication import figures, parameters, scenarios
 
-parameters.check(
-    scenario=scenario,
-    seeds=seeds,
-    episodes=episodes,
-    iterations=iterations,
-    render_width=render_width,
-    render_height=render_height,
+globals().update(  # the checked values (list parameters given as text parsed)
+    parameters.check(
+        globals(),
+        scenario=scenario,
+        seeds=seeds,
+        episodes=episodes,
+        iterations=iterations,
+        render_width=render_width,
+        render_height=render_height,
+    )
 )
 sc = scenarios.get(scenario, max_iterations=iterations)
 sc

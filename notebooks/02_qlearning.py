@@ -32,21 +32,24 @@ recorded_count: int = 2  # seeds per alpha whose greedy rollout goes into the Re
 written_maximum_iterations: int = 200  # the maximum the paper writes for Q-learning (tex line 74)
 
 # %%
-from replication import figures, parameters, paths, recording
+from replication import figures, files, parameters, paths, recording
 from replication.analysis import measures
 from replication.paper import experiments, settings
 from replication.runs import sweep
 
-parameters.check(
-    scenario=scenario,
-    seeds=seeds,
-    episodes=episodes,
-    iterations=iterations,
-    alphas=alphas,
-    gamma=gamma,
-    moving_average=moving_average,
-    recorded_count=recorded_count,
-    written_maximum_iterations=written_maximum_iterations,
+globals().update(  # the checked values (list parameters given as text parsed)
+    parameters.check(
+        globals(),
+        scenario=scenario,
+        seeds=seeds,
+        episodes=episodes,
+        iterations=iterations,
+        alphas=alphas,
+        gamma=gamma,
+        moving_average=moving_average,
+        recorded_count=recorded_count,
+        written_maximum_iterations=written_maximum_iterations,
+    )
 )
 setting = settings.FIG4_QLEARNING.but(alphas=tuple(alphas), gamma=gamma)
 
@@ -56,7 +59,7 @@ setting = settings.FIG4_QLEARNING.but(alphas=tuple(alphas), gamma=gamma)
 # %%
 specs = experiments.specs(setting, scenario, seeds, episodes, iterations)
 table = sweep.run_sweep(specs)
-table.to_parquet(paths.data() / "02_qlearning_episodes.parquet", index=False)
+files.write_table(table, paths.data() / "02_qlearning_episodes.parquet")
 measures.run_summary(table)
 
 # %% [markdown]
@@ -76,7 +79,7 @@ for suffix, window in (("", None), ("_moving_average", moving_average or None)):
 capped = sweep.run_sweep(
     experiments.specs(setting, scenario, seeds, episodes, written_maximum_iterations)
 )
-capped.to_parquet(paths.data() / "02_qlearning_capped_episodes.parquet", index=False)
+files.write_table(capped, paths.data() / "02_qlearning_capped_episodes.parquet")
 fig, summary, per_seed = figures.rewards_vs_episodes(
     capped, hue="alpha", title=setting.caption, cap=written_maximum_iterations
 )

@@ -38,24 +38,27 @@ recorded_count: int = 2  # seeds per configuration whose greedy rollout is recor
 # %%
 import pandas as pd
 
-from replication import agents, figures, parameters, paths, recording
+from replication import agents, figures, files, parameters, paths, recording
 from replication.analysis import measures
 from replication.paper import experiments, settings
 from replication.runs import sweep
 
-parameters.check(
-    scenario=scenario,
-    seeds=seeds,
-    episodes=episodes,
-    iterations=iterations,
-    run1_hidden=run1_hidden,
-    run1_gamma=run1_gamma,
-    run1_alphas=run1_alphas,
-    run2_hidden=run2_hidden,
-    run2_gamma=run2_gamma,
-    run2_alphas=run2_alphas,
-    moving_average=moving_average,
-    recorded_count=recorded_count,
+globals().update(  # the checked values (list parameters given as text parsed)
+    parameters.check(
+        globals(),
+        scenario=scenario,
+        seeds=seeds,
+        episodes=episodes,
+        iterations=iterations,
+        run1_hidden=run1_hidden,
+        run1_gamma=run1_gamma,
+        run1_alphas=run1_alphas,
+        run2_hidden=run2_hidden,
+        run2_gamma=run2_gamma,
+        run2_alphas=run2_alphas,
+        moving_average=moving_average,
+        recorded_count=recorded_count,
+    )
 )
 runs = {
     "run1": settings.DQN_RUN1.but(
@@ -85,7 +88,7 @@ specs = {
 }
 tables = {name: sweep.run_sweep(specs[name]) for name in runs}
 for name, table in tables.items():
-    table.to_parquet(paths.data() / f"03_dqn_{name}_episodes.parquet", index=False)
+    files.write_table(table, paths.data() / f"03_dqn_{name}_episodes.parquet")
 measures.run_summary(pd.concat(tables.values(), ignore_index=True))
 
 # %% [markdown]

@@ -38,19 +38,22 @@ compare_scenario: str = "upright-com"  # the controllers again where upright is 
 report_scenarios: list = ["paper", "original-code", "learnable"]  # rolled out for the report (07)
 
 # %%
-from replication import env, figures, parameters, paths, recording
+from replication import env, figures, files, parameters, paths, recording
 from replication.paper import experiments, settings
 
-parameters.check(
-    scenario=scenario,
-    seeds=seeds,
-    episodes=episodes,
-    iterations=iterations,
-    include_dqn=include_dqn,
-    recorded_count=recorded_count,
-    camera_every=camera_every,
-    compare_scenario=compare_scenario,
-    report_scenarios=report_scenarios,
+globals().update(  # the checked values (list parameters given as text parsed)
+    parameters.check(
+        globals(),
+        scenario=scenario,
+        seeds=seeds,
+        episodes=episodes,
+        iterations=iterations,
+        include_dqn=include_dqn,
+        recorded_count=recorded_count,
+        camera_every=camera_every,
+        compare_scenario=compare_scenario,
+        report_scenarios=report_scenarios,
+    )
 )
 stem = settings.FIG8_DQN.stem
 
@@ -71,7 +74,7 @@ with recording.Recording(
         record_seeds=seeds[:recorded_count],
     )
 summary = experiments.rollout_summary(rollouts)
-summary.to_csv(paths.data() / "04_controllers_summary.csv", index=False)
+files.write_table(summary, paths.data() / "04_controllers_summary.csv")
 summary
 
 # %% [markdown]

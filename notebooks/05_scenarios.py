@@ -32,18 +32,21 @@ ablation_bases: list = ["gazebo", "learnable"]  # scenarios whose mechanisms are
 moving_average: int = 100  # the authors' smoothing window (0: off)
 
 # %%
-from replication import figures, parameters, paths, recording, scenarios
+from replication import figures, files, parameters, paths, recording, scenarios
 from replication.analysis import measures
 from replication.paper import experiments
 
-parameters.check(
-    scenario=scenario,
-    seeds=seeds,
-    episodes=episodes,
-    iterations=iterations,
-    compared_scenarios=compared_scenarios,
-    ablation_bases=ablation_bases,
-    moving_average=moving_average,
+globals().update(  # the checked values (list parameters given as text parsed)
+    parameters.check(
+        globals(),
+        scenario=scenario,
+        seeds=seeds,
+        episodes=episodes,
+        iterations=iterations,
+        compared_scenarios=compared_scenarios,
+        ablation_bases=ablation_bases,
+        moving_average=moving_average,
+    )
 )
 {base: scenarios.ABLATIONS[base] for base in ablation_bases}
 
@@ -54,9 +57,9 @@ parameters.check(
 table = experiments.run_scenarios(
     compared_scenarios, seeds, episodes, iterations, bases=ablation_bases
 )
-table.to_parquet(paths.data() / "05_scenarios_episodes.parquet", index=False)
+files.write_table(table, paths.data() / "05_scenarios_episodes.parquet")
 summary = measures.run_summary(table)
-summary.to_csv(paths.data() / "05_scenarios_summary.csv", index=False)
+files.write_table(summary, paths.data() / "05_scenarios_summary.csv")
 summary
 
 # %% [markdown]

@@ -38,17 +38,20 @@ drawn_episodes: int = 120  # first episodes drawn of each training log
 # %%
 import pandas as pd
 
-from replication import authors, evidence, figures, parameters, paths
+from replication import authors, evidence, figures, files, parameters, paths
 from replication.paper import experiments, match
 
-parameters.check(
-    scenario=scenario,
-    seeds=seeds,
-    episodes=episodes,
-    iterations=iterations,
-    compared_scenarios=compared_scenarios,
-    ablation_bases=ablation_bases,
-    drawn_episodes=drawn_episodes,
+globals().update(  # the checked values (list parameters given as text parsed)
+    parameters.check(
+        globals(),
+        scenario=scenario,
+        seeds=seeds,
+        episodes=episodes,
+        iterations=iterations,
+        compared_scenarios=compared_scenarios,
+        ablation_bases=ablation_bases,
+        drawn_episodes=drawn_episodes,
+    )
 )
 authors.SOURCE
 
@@ -64,7 +67,7 @@ pd.Series(evidence.authors_fingerprints(), name="authors")
 # %%
 values = match.run_match(compared_scenarios, ablation_bases, seeds, episodes, iterations)
 table = match.match_table(values)
-table.to_csv(paths.data() / "06_match.csv", index=False)
+files.write_table(table, paths.data() / "06_match.csv")
 match.match_counts(table)
 
 # %% [markdown]

@@ -36,20 +36,23 @@ min_seed_count: int = 3  # fewer seeds than this make every verdict inconclusive
 import pandas as pd
 from IPython.display import Markdown, display
 
-from replication import evidence, parameters, paths, recording
+from replication import evidence, files, parameters, paths, recording
 from replication.analysis import measures
 from replication.outputs import provenance, report
 from replication.paper import experiments, match, verdicts
 from replication.runs import store, sweep
 
-parameters.check(
-    scenario=scenario,
-    seeds=seeds,
-    episodes=episodes,
-    iterations=iterations,
-    claim_scenarios=claim_scenarios,
-    ablation_bases=ablation_bases,
-    min_seed_count=min_seed_count,
+globals().update(  # the checked values (list parameters given as text parsed)
+    parameters.check(
+        globals(),
+        scenario=scenario,
+        seeds=seeds,
+        episodes=episodes,
+        iterations=iterations,
+        claim_scenarios=claim_scenarios,
+        ablation_bases=ablation_bases,
+        min_seed_count=min_seed_count,
+    )
 )
 measured_in = claim_scenarios if scenario in claim_scenarios else [scenario, *claim_scenarios]
 
@@ -86,7 +89,7 @@ match_table = match.match_table(match.match_values([], ["gazebo"], seeds, episod
 
 # %%
 claims = pd.concat(claim_tables, ignore_index=True)
-claims.to_csv(paths.data() / "07_claims.csv", index=False)
+files.write_table(claims, paths.data() / "07_claims.csv")
 claims[
     ["id", "scenario", "figure", "target", "mean", "ci_lo", "ci_hi", "n_seeds", "verdict", "reason"]
 ]

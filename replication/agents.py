@@ -41,6 +41,7 @@ from replication.validation import (
     Bound,
     Choice,
     ConfigError,
+    InstanceOf,
     Integer,
     ListOf,
     Number,
@@ -190,6 +191,7 @@ class LearnerConfig:
         "penalty": Number(),
         "target": OrNone(Number()),
         "actions": ListOf(Number(), min_len=2),
+        "exploration": InstanceOf(Exploration, "an Exploration or a dict of its fields"),
     }
     BOUNDS: ClassVar[dict[str, Bound]] = {}
 
@@ -1217,6 +1219,8 @@ def make_config(kind: str, **fields) -> QLearningConfig | DQNConfig:
     cls = AGENTS[kind]
     check_names(fields, sorted(cls.__dataclass_fields__), ConfigError, f"{kind} field(s)")
     if isinstance(fields.get("exploration"), dict):
+        names = sorted(Exploration.__dataclass_fields__)
+        check_names(fields["exploration"], names, ConfigError, "exploration field(s)")
         fields["exploration"] = Exploration(**fields["exploration"])
     for name in ("actions", "hidden", "rate_edges"):
         if name in fields and isinstance(fields[name], list):

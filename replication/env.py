@@ -40,7 +40,7 @@ from dm_env import specs
 from replication import model
 from replication.gazebo import GazeboWorld
 from replication.scenarios import QUAT_Y_SCALE, Scenario, ScenarioError, get
-from replication.validation import SEED, fail
+from replication.validation import SEED, ActionError, fail
 
 #: The paper's 10 wheel velocities (written m/s in the paper; the command of the drive).
 PAPER_ACTIONS: tuple[float, ...] = (
@@ -57,6 +57,9 @@ PAPER_ACTIONS: tuple[float, ...] = (
 )
 #: The paper's largest wheel command, m/s; commands are clipped to +-this.
 MAX_COMMAND = 200.0
+#: The action's name in the action spec and in error messages, and what it may be.
+ACTION_NAME = "wheel_velocity_command"
+ACTION_ALLOWED = "a finite real number (m/s) or a size-1 array of one"
 #: Degrees per radian (the true pitch and the pitch rate are read in degrees).
 RAD2DEG = 180.0 / math.pi
 _DISABLE_ACTUATION = int(mujoco.mjtDisableBit.mjDSBL_ACTUATION)
@@ -78,6 +81,33 @@ def quat_y_reading(y: float) -> float:
 def clip_command(v: float) -> float:
     """The wheel command clipped to +-:data:`MAX_COMMAND` m/s."""
     return MAX_COMMAND if v > MAX_COMMAND else (-MAX_COMMAND if v < -MAX_COMMAND else v)
+
+
+def wheel_command(action) -> float:
+    """The command ``v`` (m/s) of an action: a finite real scalar or a size-1 array of one.
+
+    Raises:
+        ActionError: anything else -- a vector (``[1, 2, 3]``), an empty or 2-D array, a
+            string, a bool, a complex number, NaN or an infinity -- before anything is
+            simulated (nothing is silently taken as its first element).
+    """
+    if type(action) is np.ndarray and action.shape == (1,) and action.dtype.kind == "f":
+        value = float(action[0])  # the usual case, without the conversions below
+    elif isinstance(action, (int, float, np.integer, np.floating)) and not isinstance(
+        action, (bool, np.bool_)
+    ):
+        value = float(action)
+    else:
+        try:
+            arr = None if isinstance(action, (str, bytes)) else np.asarray(action)
+        except (ValueError, TypeError):  # a ragged nest of lists
+            arr = None
+        if arr is None or arr.dtype.kind not in "iuf" or arr.size != 1:
+            fail(ActionError, ACTION_NAME, action, ACTION_ALLOWED)
+        value = float(arr.reshape(-1)[0])
+    if not math.isfinite(value):
+        fail(ActionError, ACTION_NAME, action, ACTION_ALLOWED + " (must be finite)")
+    return value
 
 
 def true_pitch_limit(scenario: str | Scenario) -> float:
@@ -355,10 +385,8 @@ class Balance(base.Task):
         physics.data.ctrl[1] = target
 
     def before_step(self, action, physics: Physics) -> None:
-        """Passes the command to the wheel servos."""
-        value = float(np.asarray(action, dtype=np.float64).reshape(-1)[0])
-        if not math.isfinite(value):
-            raise ValueError(f"action 'wheel_velocity_command' must be finite, got {value}")
+        """Passes the command to the wheel servos (:func:`wheel_command` checks it)."""
+        value = wheel_command(action)
         if self.world is not None:
             self.world.command(clip_command(value))
         else:
@@ -584,13 +612,7 @@ class BalanceEnvironment(control.Environment):
             return ts
         if self._reset_next_step:
             return self.reset()
-        if type(action) is np.ndarray and action.shape == (1,):
-            value = float(action[0])  # the usual case, without the conversions below
-        else:
-            value = float(np.asarray(action, dtype=np.float64).reshape(-1)[0])
-        if not math.isfinite(value):
-            raise ValueError(f"action 'wheel_velocity_command' must be finite, got {value}")
-        r, out, truncated = self.advance(value)
+        r, out, truncated = self.advance(wheel_command(action))
         self._step_count = self._iteration
         obs = self._observation(r)
         if out:

@@ -34,7 +34,7 @@ from matplotlib.patches import Ellipse, FancyArrowPatch, FancyBboxPatch  # noqa:
 from torch import nn  # noqa: E402
 
 from replication import env as env_mod  # noqa: E402
-from replication import model, paths, scenarios  # noqa: E402
+from replication import files, model, paths, scenarios  # noqa: E402
 from replication.agents import DQNConfig, QNetwork  # noqa: E402
 from replication.analysis.stats import CI_LEVEL, bootstrap  # noqa: E402
 from replication.env import PAPER_ACTIONS  # noqa: E402
@@ -73,15 +73,17 @@ def save(
     d = Path(directory) if directory is not None else paths.figures()
     d.mkdir(parents=True, exist_ok=True)
     out = {"png": d / f"{name}.png", "pdf": d / f"{name}.pdf"}
-    fig.savefig(out["png"], dpi=150, bbox_inches="tight")
-    fig.savefig(out["pdf"], bbox_inches="tight")
-    plt.close(fig)
+    try:  # each file under a temporary name, renamed when complete
+        with files.atomic_path(out["png"]) as tmp:
+            fig.savefig(tmp, format="png", dpi=150, bbox_inches="tight")
+        with files.atomic_path(out["pdf"]) as tmp:
+            fig.savefig(tmp, format="pdf", bbox_inches="tight")
+    finally:
+        plt.close(fig)
     if data is not None:
-        out["csv"] = d / f"{name}.csv"
-        data.to_csv(out["csv"], index=False)
+        out["csv"] = files.write_table(data, d / f"{name}.csv")
     if seeds is not None:
-        out["seeds"] = d / f"{name}.seeds.parquet"
-        seeds.to_parquet(out["seeds"], index=False)
+        out["seeds"] = files.write_table(seeds, d / f"{name}.seeds.parquet")
     return out
 
 

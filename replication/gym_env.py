@@ -13,7 +13,9 @@ iteration of the scenario::
 * Actions (``actions=``): ``"discrete"`` (default), ``Discrete(10)`` indexing the paper's
   ten wheel velocities :data:`PAPER_ACTIONS` (m/s); ``"continuous"``, ``Box(-200, 200,
   (1,))`` m/s; ``"normalized"``, ``Box(-1, 1, (1,))`` times 200 m/s (what the
-  Gymnasium and SB3 checkers recommend for continuous learners).
+  Gymnasium and SB3 checkers recommend for continuous learners). An action outside the
+  action space (index -1 or 10, 2.7, a bool, a string, a value beyond the box, a shape
+  other than ``(1,)``) raises :class:`~replication.validation.ActionError`.
 * Observation: ``Box`` float32 of ``[pitch reading]`` (the paper's and the notebook's one
   input), or ``[pitch reading, pitch rate (deg/s)]`` with ``pitch_rate=True`` (the rate is
   clipped to +-:data:`PITCH_RATE_BOUND`, which no trajectory comes near).
@@ -37,6 +39,15 @@ from gymnasium import spaces
 from replication import env as env_lib
 from replication.env import PAPER_ACTIONS
 from replication.scenarios import Scenario
+from replication.validation import (
+    RENDER_HEIGHT,
+    RENDER_WIDTH,
+    SEED,
+    ActionError,
+    OrNone,
+    ReplicationError,
+    fail,
+)
 
 #: The paper's action set: wheel velocities in m/s (Section IV, "10 actions").
 ACTION_KINDS = ("discrete", "continuous", "normalized")
@@ -53,12 +64,14 @@ class BalanceRobotEnv(gymnasium.Env):
             ``"normalized"`` (-1..1, times 200 m/s).
         pitch_rate: also observe the pitch rate, deg/s.
         render_mode: ``None`` or ``"rgb_array"``.
-        render_size: (height, width) of rendered frames.
+        render_size: (height, width) of rendered frames, at most the offscreen framebuffer
+            (480, 640).
         **overrides: any scenario field by name (``control_period=10``, ...).
 
     Raises:
         ScenarioError: unknown scenario or field, or a bad value (before compiling).
-        ValueError: unknown ``actions`` or ``render_mode``.
+        ValueError: unknown ``actions`` or ``render_mode``, or a ``render_size`` larger
+            than the framebuffer (a :class:`~replication.validation.ReplicationError`).
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 30}
@@ -76,6 +89,14 @@ class BalanceRobotEnv(gymnasium.Env):
             raise ValueError(f"actions is {actions!r}; allowed: {', '.join(ACTION_KINDS)}")
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode is {render_mode!r}; allowed: None, rgb_array")
+        if not (
+            isinstance(render_size, (tuple, list))
+            and len(render_size) == 2
+            and RENDER_HEIGHT.accepts(render_size[0])
+            and RENDER_WIDTH.accepts(render_size[1])
+        ):
+            allowed = f"(height, width), {RENDER_HEIGHT.allowed()} and {RENDER_WIDTH.allowed()}"
+            fail(ReplicationError, "render_size", render_size, allowed, "option")
         self._env = env_lib.load(scenario, seed=None, fast=True, **overrides)
         self.scenario = self._env.scenario
         self.render_mode = render_mode
@@ -105,6 +126,7 @@ class BalanceRobotEnv(gymnasium.Env):
     # --- gymnasium API -------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         """Starts an episode; ``seed`` reseeds the initial-tilt generator."""
+        OrNone(SEED).check("seed", seed, ReplicationError, "argument")
         super().reset(seed=seed)
         if seed is not None:
             self._env.reseed(seed)
@@ -131,11 +153,24 @@ class BalanceRobotEnv(gymnasium.Env):
         return self._env
 
     def _command(self, action) -> float:
+        """The wheel command (m/s) of an action of :attr:`action_space`, else ActionError."""
+        space = self.action_space
         if self._discrete:
+            if isinstance(action, (bool, np.bool_)) or not space.contains(action):
+                fail(
+                    ActionError, "wheel_velocity_index", action, f"an integer in [0, {space.n - 1}]"
+                )
             return PAPER_ACTIONS[int(action)]
-        v = float(np.asarray(action, dtype=np.float64).reshape(-1)[0])
-        if not math.isfinite(v):
-            raise ValueError(f"action must be finite, got {v}")
+        try:
+            arr = None if isinstance(action, (str, bytes)) else np.asarray(action)
+        except (ValueError, TypeError):  # a ragged nest of lists
+            arr = None
+        ok = arr is not None and arr.dtype.kind in "iuf" and arr.shape == space.shape
+        v = float(arr[0]) if ok else math.nan
+        if not (math.isfinite(v) and float(space.low[0]) <= v <= float(space.high[0])):
+            lo, hi = float(space.low[0]), float(space.high[0])
+            allowed = f"an array of shape (1,), finite, in [{lo:g}, {hi:g}]"
+            fail(ActionError, env_lib.ACTION_NAME, action, allowed)
         return v * self._scale
 
     def _observe(self, reading: float) -> np.ndarray:

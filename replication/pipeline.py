@@ -9,6 +9,15 @@ Each notebook ``notebooks/NN_name.py`` (jupytext py:percent) is converted to a t
 ``episodes`` and ``iterations``; the executed copy goes to ``results/notebooks/``. The
 notebooks' sweeps share the run cache (``results/runs``), so a rerun only computes what
 changed. Timings go to ``results/pipeline.json``; the report notebook reads them.
+
+Everything is checked before the first notebook starts: the settings, the results
+directory (writable), ``REPLICATION_WORKERS`` and the Dask scheduler (contacted once, with
+a short timeout); a parameter a notebook does not declare is refused before its kernel
+starts. The executed copy is written under a temporary name and renamed when done. The
+kernel runs in its own process group, which the pipeline kills whenever a notebook ends,
+however it ends (error, Ctrl-C, SIGTERM); if the pipeline itself is killed, the kernel
+notices its parent is gone and exits, and its pool workers die with it
+(:mod:`replication.lifetime`).
 """
 
 from __future__ import annotations
@@ -16,6 +25,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import signal
 import sys
 import tempfile
 import time
@@ -23,10 +33,12 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from replication import parameters, paths
+from replication import files, parameters, paths
 from replication.outputs import provenance, report
 from replication.paper import settings as paper
+from replication.runs import executors
 from replication.runs.sweep import LABEL_ENV
+from replication.validation import ParameterError, unknown
 
 #: The notebooks, in the order they run.
 NOTEBOOKS: tuple[str, ...] = (
@@ -54,6 +66,8 @@ QUICK_SETTINGS: dict[str, Any] = {
 }
 #: The kernel the notebooks name (installed into the venv by the Makefile).
 KERNEL = "replication"
+#: Process groups of the kernels this process started (killed when their notebook ends).
+_KERNEL_GROUPS: set[int] = set()
 
 
 def kernel_name() -> str:
@@ -66,6 +80,56 @@ def kernel_name() -> str:
     except Exception:  # noqa: BLE001 - any failure: fall back to the native kernel
         pass
     return "python3"
+
+
+def kernel_manager_class():
+    """nbclient's kernel manager, noting each kernel's process group when it starts."""
+    from jupyter_client.manager import AsyncKernelManager  # optional: heavy import
+
+    class TrackedKernelManager(AsyncKernelManager):
+        async def _async_launch_kernel(self, kernel_cmd, **kw):
+            await super()._async_launch_kernel(kernel_cmd, **kw)
+            prov = self.provisioner
+            _KERNEL_GROUPS.add(getattr(prov, "pgid", None) or prov.pid)
+
+    return TrackedKernelManager
+
+
+def kill_kernels() -> None:
+    """Kills the process group of every kernel this process started (the kernel and any
+    worker it left), never this process's own group."""
+    own = os.getpgid(0)
+    while _KERNEL_GROUPS:
+        group = _KERNEL_GROUPS.pop()
+        try:
+            if group == own:
+                os.kill(group, signal.SIGKILL)  # not a group leader: only the kernel itself
+            else:
+                os.killpg(group, signal.SIGKILL)
+        except (ProcessLookupError, PermissionError):
+            pass
+
+
+def check_parameters(name: str, notebook: str | Path, given: Mapping[str, Any]) -> None:
+    """Refuses parameters the notebook's ``parameters`` cell does not declare.
+
+    Raises:
+        ParameterError: naming the unknown parameters and the declared ones.
+    """
+    import papermill  # optional: heavy import
+
+    declared = list(papermill.inspect_notebook(str(notebook)))
+    extra = sorted(set(given) - set(declared))
+    if extra:
+        unknown(ParameterError, f"parameter(s) of notebook {name}", extra, declared)
+
+
+def _finish(partial: Path, out: Path) -> None:
+    """Writes the executed notebook (papermill's last save) onto ``out`` atomically, its
+    recorded output path made ``out``'s."""
+    nb = json.loads(partial.read_text())
+    nb.get("metadata", {}).get("papermill", {})["output_path"] = str(out)
+    files.write_text(out, json.dumps(nb, indent=1, ensure_ascii=False) + "\n")
 
 
 def execute(
@@ -85,8 +149,10 @@ def execute(
         timeout: per-cell timeout, s (None: no limit).
 
     Raises:
+        ParameterError: a parameter the notebook does not declare (before its kernel
+            starts).
         papermill.PapermillExecutionError: a cell failed (the executed copy, with the
-            traceback, is still written).
+            traceback, is still written; its path is the error's ``executed_notebook``).
     """
     import jupytext  # optional: only executing notebooks needs these (heavy imports)
     import papermill
@@ -97,25 +163,37 @@ def execute(
     out_dir = Path(output_dir) if output_dir is not None else paths.executed_notebooks()
     out_dir.mkdir(parents=True, exist_ok=True)
     out = out_dir / f"{name}.ipynb"
+    partial = out_dir / files.temp_name(out.name)  # papermill saves after every cell
     previous = os.environ.get(LABEL_ENV)
     os.environ[LABEL_ENV] = name
     try:
         with tempfile.TemporaryDirectory(prefix="replication-nb-") as tmp:
             ipynb = Path(tmp) / f"{name}.ipynb"
             jupytext.write(jupytext.read(src), ipynb, fmt="ipynb")
-            papermill.execute_notebook(
-                str(ipynb),
-                str(out),
-                parameters=dict(parameters),
-                kernel_name=kernel_name(),
-                cwd=str(paths.NOTEBOOKS),
-                progress_bar=False,
-                log_output=False,
-                stdout_file=sys.stdout if stream else None,
-                stderr_file=sys.stderr if stream else None,
-                execution_timeout=timeout,
-            )
+            check_parameters(name, ipynb, parameters)
+            try:
+                papermill.execute_notebook(
+                    str(ipynb),
+                    str(partial),
+                    parameters=dict(parameters),
+                    kernel_name=kernel_name(),
+                    cwd=str(paths.NOTEBOOKS),
+                    progress_bar=False,
+                    log_output=False,
+                    stdout_file=sys.stdout if stream else None,
+                    stderr_file=sys.stderr if stream else None,
+                    execution_timeout=timeout,
+                    kernel_manager_class=kernel_manager_class(),
+                )
+            except papermill.PapermillExecutionError as err:
+                if partial.is_file():  # complete: the record of a failed execution
+                    _finish(partial, out)
+                    err.executed_notebook = out
+                raise
+            _finish(partial, out)
     finally:
+        kill_kernels()
+        files.remove(partial)
         if previous is None:
             os.environ.pop(LABEL_ENV, None)
         else:
@@ -124,13 +202,22 @@ def execute(
 
 
 def _write_log(log: dict[str, Any]) -> None:
-    paths.pipeline_log().write_text(json.dumps(log, indent=2, sort_keys=True))
+    files.write_text(paths.pipeline_log(), json.dumps(log, indent=2, sort_keys=True))
 
 
-def run(
-    settings: Mapping[str, Any], only: Sequence[str] | None = None, stream: bool = True
-) -> dict[str, Any]:
-    """Runs the notebooks in order; returns the timing log (also ``results/pipeline.json``)."""
+#: The results tree's folders the pipeline writes (stale temporaries are removed from them).
+_OUTPUT_DIRS = ("", "figures", "data", "recordings", "notebooks")
+
+
+def check(settings: Mapping[str, Any], only: Sequence[str] | None = None) -> list[str]:
+    """Everything the pipeline can check before it starts a notebook; returns the
+    notebooks to run.
+
+    Raises:
+        ParameterError: a bad setting or an unknown notebook.
+        SettingError: a bad ``REPLICATION_WORKERS`` or an unreachable ``DASK_SCHEDULER``.
+        StorageError: a results directory that cannot be written.
+    """
     parameters.check(
         scenario=settings["scenario"],
         seeds=list(settings["seeds"]),
@@ -138,9 +225,22 @@ def run(
         iterations=settings["iterations"],
     )
     names = list(only) if only else list(NOTEBOOKS)
-    unknown = [n for n in names if n not in NOTEBOOKS]
-    if unknown:
-        raise SystemExit(f"unknown notebook(s) {unknown}; known: {', '.join(NOTEBOOKS)}")
+    bad = [n for n in names if n not in NOTEBOOKS]
+    if bad:
+        unknown(ParameterError, "notebook(s)", bad, NOTEBOOKS)
+    executors.workers(None)
+    executors.check_scheduler()
+    results = files.ensure_writable(paths.results(), "results")
+    for sub in _OUTPUT_DIRS:
+        files.clean_stale(results / sub)
+    return names
+
+
+def run(
+    settings: Mapping[str, Any], only: Sequence[str] | None = None, stream: bool = True
+) -> dict[str, Any]:
+    """Runs the notebooks in order; returns the timing log (also ``results/pipeline.json``)."""
+    names = check(settings, only)
     t0 = time.perf_counter()
     log: dict[str, Any] = {
         "settings": dict(settings),
@@ -168,22 +268,28 @@ def run(
     return log
 
 
-def where(results: Path | None = None) -> str:
-    """A short listing of what the pipeline wrote."""
+def where(results: Path | None = None, report: bool = True) -> str:
+    """A short listing of what the pipeline wrote (``report``: REPORT.md was written)."""
     root = results or paths.results()
 
-    def count(sub: str, pattern: str) -> str:
+    def count(sub: str, pattern: str, noun: str = "file") -> str:
         d = root / sub
-        files = sorted(d.glob(pattern)) if d.is_dir() else []
-        return f"{len(files)} file{'s' if len(files) != 1 else ''}"
+        found = [p for p in d.glob(pattern) if not files.parse_temp(p.name)] if d.is_dir() else []
+        if noun == "run directory":  # complete ones, not what else sits there
+            found = [p for p in found if len(p.name) == 12 and (p / "meta.json").is_file()]
+            noun = "run director" + ("y" if len(found) == 1 else "ies")
+        elif len(found) != 1:
+            noun += "s"
+        return f"{len(found)} {noun}"
 
-    lines = [
-        f"results:     {root}",
-        f"report:      {root / 'REPORT.md'}",
+    lines = [f"results:     {root}"]
+    if report and (root / "REPORT.md").is_file():
+        lines.append(f"report:      {root / 'REPORT.md'}")
+    lines += [
         f"figures:     {root / 'figures'}  ({count('figures', '*.png')} as PNG; PDF and data beside)",
         f"recordings:  {root / 'recordings'}  ({count('recordings', '*.rrd')}; `make view RRD=...`)",
         f"notebooks:   {root / 'notebooks'}  ({count('notebooks', '*.ipynb')} executed)",
-        f"runs cache:  {root / 'runs'}  ({count('runs', '[0-9a-f]*')})",
+        f"runs cache:  {root / 'runs'}  ({count('runs', '[0-9a-f]*', 'run directory')})",
     ]
     return "\n".join(lines)
 
@@ -199,6 +305,11 @@ def _parse_seeds(values: Sequence[str]) -> list[int]:
     return out
 
 
+def _exit_on_signal(signum: int, _frame) -> None:
+    """SIGTERM / SIGHUP: leave through ``finally`` (the kernel's group is killed there)."""
+    raise SystemExit(128 + signum)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Command-line entry point (``make replicate``)."""
     ap = argparse.ArgumentParser(
@@ -207,22 +318,29 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument(
         "--quick", action="store_true", help="small settings: the same pipeline in minutes"
     )
-    ap.add_argument("--seeds", nargs="*", default=None, help="seeds, e.g. '0 1 2' or 0,1,2")
+    ap.add_argument("--seeds", nargs="+", default=None, help="seeds, e.g. '0 1 2' or 0,1,2")
     ap.add_argument("--scenario", default=None, help="scenario for the figures and the report")
     ap.add_argument("--episodes", type=int, default=None, help="training episodes per run")
     ap.add_argument("--iterations", type=int, default=None, help="iteration cap per episode")
     ap.add_argument(
-        "--only", nargs="*", default=None, help=f"run only these of {', '.join(NOTEBOOKS)}"
+        "--only",
+        nargs="+",
+        default=None,
+        choices=NOTEBOOKS,
+        metavar="NOTEBOOK",
+        help=f"run only these of {', '.join(NOTEBOOKS)}",
     )
     ap.add_argument("--quiet", action="store_true", help="do not echo the notebooks' output")
     args = ap.parse_args(argv)
     settings = dict(QUICK_SETTINGS if args.quick else PAPER_SETTINGS)
-    if args.seeds:
+    if args.seeds is not None:
         settings["seeds"] = _parse_seeds(args.seeds)
     for k in ("scenario", "episodes", "iterations"):
         if getattr(args, k) is not None:
             settings[k] = getattr(args, k)
     print(f"replicate: {settings} -> {paths.results()}", flush=True)
+    for sig in (signal.SIGTERM, signal.SIGHUP):
+        signal.signal(sig, _exit_on_signal)
     t0 = time.perf_counter()
     try:
         log = run(settings, only=args.only, stream=not args.quiet)
@@ -231,13 +349,14 @@ def main(argv: Sequence[str] | None = None) -> int:
             f"\nreplicate FAILED after {time.perf_counter() - t0:.0f} s: {type(err).__name__}: {err}",
             file=sys.stderr,
         )
-        print(
-            f"executed notebooks (with tracebacks) are in {paths.executed_notebooks()}",
-            file=sys.stderr,
-        )
+        executed = getattr(err, "executed_notebook", None)
+        if executed is not None:
+            print(f"the executed notebook, with its traceback: {executed}", file=sys.stderr)
         return 1
+    finally:
+        kill_kernels()
     total = time.perf_counter() - t0
-    print("\n" + where())
+    print("\n" + where(report="06_report" in log["notebooks"]))
     print(f"total wall time: {total:.0f} s ({total / 60:.1f} min)")
     if log.get("floor") is not None:
         print(provenance.floor_line(log["floor"]))

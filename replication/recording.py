@@ -38,6 +38,7 @@ import rerun as rr
 from rerun.chunk import RrdReader
 
 from replication import env as env_mod
+from replication import files
 from replication.rollout import rollout as run_rollout
 from replication.runs import store
 
@@ -98,7 +99,8 @@ class Recording:
         self.camera_size = camera_size
         self.camera = camera
         self.rec = rr.RecordingStream(application_id, recording_id=recording_id or self.path.stem)
-        self.rec.save(str(self.path))
+        self._file = files.AtomicFile(self.path)  # renamed onto path when closed complete
+        self.rec.save(str(self._file.tmp))
         self.rec.log("/", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
         self.rec.log(
             "floor",
@@ -119,15 +121,20 @@ class Recording:
     def __enter__(self) -> Recording:
         return self
 
-    def __exit__(self, *exc) -> None:
-        self.close()
+    def __exit__(self, exc_type, *exc) -> None:
+        self.close(complete=exc_type is None)
 
-    def close(self) -> None:
-        """Flushes and closes the file."""
+    def close(self, complete: bool = True) -> None:
+        """Flushes and closes the file: renamed onto :attr:`path` if ``complete``, else
+        removed (an interrupted recording never sits under the final name)."""
         if not self._closed:
+            self._closed = True
             self.rec.flush()
             self.rec.disconnect()
-            self._closed = True
+            if complete:
+                self._file.commit()
+            else:
+                self._file.discard()
 
     # --- rollouts -----------------------------------------------------------------------
     def rollout(

@@ -35,6 +35,7 @@ from typing import Any
 
 from replication import model
 from replication.validation import (
+    CONTROL_PERIOD,
     POSITIVE,
     Boolean,
     Choice,
@@ -210,7 +211,7 @@ class Scenario:
 
 #: Every field's bound (see :mod:`replication.validation`): adding one is one line.
 _BOUNDS = {
-    "control_period": POSITIVE,
+    "control_period": CONTROL_PERIOD,
     "max_iterations": POSITIVE,
     "command_hold": Number(0.0, 10.0),
     "physics_dt": Number(0.0, 0.05, lo_open=True),

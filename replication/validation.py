@@ -5,10 +5,10 @@ format, naming what was wrong and what is allowed::
 
     scenario field 'pitch_limit' is -1.0; allowed: a number in (0, 90]
     agent field 'alpha' is 1.5; allowed: a number in (0, 1]
-    parameter 'seeds' is []; allowed: a non-empty list of distinct values, each an integer >= 0
+    parameter 'seeds' is []; allowed: a non-empty list of distinct values, each an integer in [0, 4294967295]
 
 A bound is a small frozen object (:class:`Integer`, :class:`Number`, :class:`Boolean`,
-:class:`Choice`, :class:`OrNone`, :class:`ListOf`) that knows what it accepts and how
+:class:`Choice`, :class:`InstanceOf`, :class:`OrNone`, :class:`ListOf`) that knows what it accepts and how
 to say so; modules keep their fields' bounds in a table (``name -> bound``) and check them
 with :func:`check_fields`, so adding or tightening a bound is a one-line change. Booleans
 are refused wherever a number is meant (``True`` is not the integer 1 here).
@@ -53,6 +53,25 @@ class ParameterError(ReplicationError):
     """A notebook (or pipeline) parameter outside its allowed values."""
 
     what = "parameter"
+
+
+class ActionError(ReplicationError):
+    """An action that is not one of the environment's (a vector, a string, a bool...)."""
+
+    what = "action"
+
+
+class SettingError(ReplicationError):
+    """An environment variable the package reads (``REPLICATION_WORKERS``,
+    ``DASK_SCHEDULER``) with a value it cannot use."""
+
+    what = "environment variable"
+
+
+class StorageError(ReplicationError):
+    """A results or runs directory that cannot be written, found before any compute."""
+
+    what = "directory"
 
 
 def message(what: str, name: str, value: Any, allowed: str) -> str:
@@ -215,6 +234,23 @@ class Choice(Bound):
 
 
 @dataclass(frozen=True)
+class InstanceOf(Bound):
+    """An instance of a class (e.g. a nested config object)."""
+
+    cls: type
+    description: str = ""
+    """What is allowed, in words (default: ``a <class name>``)."""
+
+    def accepts(self, value: Any) -> bool:
+        """True for an instance of :attr:`cls`."""
+        return isinstance(value, self.cls)
+
+    def allowed(self) -> str:
+        """``an Exploration``, or :attr:`description`."""
+        return self.description or f"a {self.cls.__name__}"
+
+
+@dataclass(frozen=True)
 class OrNone(Bound):
     """``None`` or a value the inner bound accepts."""
 
@@ -306,10 +342,24 @@ class Histogram(Bound):
         )
 
 
-#: A run's seed. Tighten here (e.g. ``Integer(0, 2**32 - 1)``) and every seed follows.
-SEED = Integer(lo=0)
+#: A run's seed: what numpy's ``RandomState`` accepts (and what a parquet ``uint32``
+#: column holds); every seed of the package (runs, ``env.load``, notebooks) follows it.
+SEED = Integer(0, 2**32 - 1)
+#: A list of seeds: one run each, so a repeated seed would duplicate rows.
+SEEDS = ListOf(SEED, distinct=True)
 #: A count of episodes, iterations, steps... that must be positive.
 POSITIVE = Integer(lo=1)
+#: Physics steps per agent iteration. 10 000 steps of the default 1 ms are 10 s of
+#: simulated time per iteration, far past any reading of the paper (1 or 100); 10**8 would
+#: hang on the first step and 10**12 overflows inside ``mj_step``.
+CONTROL_PERIOD = Integer(1, 10_000)
+#: MuJoCo's offscreen framebuffer, (width, height) in pixels: the MJCF's
+#: ``<global offwidth offheight>`` (``replication.model``; a test keeps them equal).
+#: Nothing renders larger.
+FRAMEBUFFER = (640, 480)
+#: A rendered image's width and height, pixels (at most the framebuffer's).
+RENDER_WIDTH = Integer(1, FRAMEBUFFER[0])
+RENDER_HEIGHT = Integer(1, FRAMEBUFFER[1])
 #: A learning rate alpha.
 ALPHA = Number(0.0, 1.0, lo_open=True)
 #: A discount gamma.

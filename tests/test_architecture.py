@@ -11,7 +11,7 @@ PACKAGE = Path(__file__).resolve().parent.parent / "replication"
 
 #: The README's layers, in order; a module may import only from its own layer or above.
 LAYERS: tuple[tuple[str, ...], ...] = (
-    ("paths", "validation", "authors"),
+    ("paths", "validation", "authors", "files", "lifetime"),
     (
         "model",
         "scenarios",
@@ -33,7 +33,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
 #: Function-local imports allowed: optional or heavy dependencies only.
 LOCAL_IMPORTS = {
     "__init__": {"gymnasium"},
-    "pipeline": {"jupytext", "papermill", "jupyter_client.kernelspec"},
+    "pipeline": {"jupytext", "papermill", "jupyter_client.kernelspec", "jupyter_client.manager"},
     "runs.executors": {"dask.distributed"},
 }
 

@@ -84,9 +84,11 @@ def test_runs_of_different_kinds_and_shapes_share_one_call():
 
 def test_batched_kernels_are_bit_identical_for_any_batch_size_and_position():
     # The measured property the identity rests on: each run's forward, gradient and loss
-    # from its slice alone, for the shapes the experiments use.
+    # from its slice alone, for the shapes the experiments use. (Other shapes are not
+    # guaranteed: on an AMD EPYC, hidden (7,) with minibatch 9 differs in the last bits,
+    # up to 3.6e-15 in Q, at odd positions; see the next test.)
     gen = torch.Generator().manual_seed(0)
-    for hidden, n in [((40, 40), 100), ((40, 40), 32), ((40, 40), 4), ((20, 20), 100), ((7,), 9)]:
+    for hidden, n in [((40, 40), 100), ((40, 40), 32), ((40, 40), 4), ((20, 20), 100)]:
         shapes = agents.layer_shapes(hidden, 10)
         flat = torch.stack([agents.initial_parameters(hidden, 10, gen) * 3 for _ in range(6)])
         x = torch.rand(6, n, 1, generator=gen, dtype=torch.float64) * 10 - 5
@@ -103,6 +105,28 @@ def test_batched_kernels_are_bit_identical_for_any_batch_size_and_position():
             one = step(flat[i : i + 1].clone(), x[i : i + 1].clone(), y[i : i + 1].clone())
             for a, b in zip(one, full, strict=True):
                 assert torch.equal(a[0], b[i]), (hidden, n, i)
+
+
+def test_batched_kernels_of_other_shapes_agree_to_rounding():
+    # Shapes the experiments do not use: the same numbers up to the last bits of a double.
+    gen = torch.Generator().manual_seed(0)
+    for hidden, n in [((7,), 9), ((6, 6), 9), ((3,), 5)]:
+        shapes = agents.layer_shapes(hidden, 10)
+        flat = torch.stack([agents.initial_parameters(hidden, 10, gen) * 3 for _ in range(6)])
+        x = torch.rand(6, n, 1, generator=gen, dtype=torch.float64) * 10 - 5
+        y = torch.rand(6, n, 10, generator=gen, dtype=torch.float64)
+        full = _kernel_step(flat, x, y, shapes)
+        for i in range(6):
+            one = _kernel_step(flat[i : i + 1], x[i : i + 1], y[i : i + 1], shapes)
+            for a, b in zip(one, full, strict=True):
+                torch.testing.assert_close(a[0], b[i], rtol=1e-12, atol=1e-12)
+
+
+def _kernel_step(flat, x, y, shapes):
+    layers = agents._layers(flat.clone(), shapes)
+    q, hs = agents._forward(layers, x.clone())
+    loss, dq = agents._loss_and_grad("huber", q, y.clone())
+    return q, loss, agents._backward(layers, hs, dq)
 
 
 def test_batch_join_and_leave_keep_each_runs_state():

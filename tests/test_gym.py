@@ -154,7 +154,7 @@ def test_termination_and_truncation():
         assert truncated == (k == 40)
     e.reset(seed=0)
     for _ in range(100):
-        obs, reward, terminated, truncated, _ = e.step(9)  # +200 m/s throws it out
+        obs, reward, terminated, truncated, _ = e.step(np.array([200.0], np.float32))
         if terminated:
             break
     assert terminated and not truncated and reward == 0.0

@@ -213,6 +213,8 @@ def test_notebook_executes_and_writes_its_outputs(name, results):
     [
         ("02_qlearning", {"alphas": [0.7, 1.5]}, "parameter 'alphas' is [0.7, 1.5]"),
         ("03_dqn", {"seeds": []}, "parameter 'seeds' is []"),
+        # What `papermill -p seeds '[0, 0]'` passes: text, parsed in the kernel, then checked.
+        ("02_qlearning", {"seeds": "[0, 0]"}, "parameter 'seeds' is [0, 0]"),
     ],
 )
 def test_bad_parameter_fails_at_the_top(name, bad, needle, results, tmp_path):
@@ -232,3 +234,23 @@ def test_bad_parameter_fails_at_the_top(name, bad, needle, results, tmp_path):
         i for i, c in enumerate(code) if "injected-parameters" in c["metadata"].get("tags", [])
     )
     assert failed == [injected + 1]  # the validation cell, before any computation
+
+
+def test_papermill_itself_refuses_an_undeclared_parameter(results, tmp_path):
+    """Run by papermill directly (not the pipeline, which refuses it before starting a
+    kernel), a typo such as ``alpah`` fails in the validation cell instead of being
+    ignored with a warning while the default is used."""
+    import papermill
+
+    ipynb = tmp_path / "02.ipynb"
+    jupytext.write(jupytext.read(paths.NOTEBOOKS / "02_qlearning.py"), ipynb, fmt="ipynb")
+    with pytest.raises(papermill.PapermillExecutionError) as err:
+        papermill.execute_notebook(
+            str(ipynb),
+            str(tmp_path / "out.ipynb"),
+            parameters={**TINY, "seeds": "[0]", "alpah": 0.5},
+            kernel_name=pipeline.kernel_name(),
+            progress_bar=False,
+            cwd=str(paths.NOTEBOOKS),
+        )
+    assert "unknown parameter(s) 'alpah'; allowed: alphas, episodes" in str(err.value)

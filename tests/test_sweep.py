@@ -12,7 +12,7 @@ import textwrap
 import pandas as pd
 import pytest
 
-from replication import env, parameters, rollout, train
+from replication import env, files, parameters, rollout, train
 from replication.runs import executors, store, sweep
 from replication.runs.spec import EPISODE_COLUMNS, RunSpec, grid
 from replication.validation import ParameterError, SweepError
@@ -32,7 +32,15 @@ def _comparable(table: pd.DataFrame) -> pd.DataFrame:
 
 
 def _dirs(root):
-    return sorted(p.name for p in root.iterdir()) if root.exists() else []
+    """The run directories (the store's own dot-directories -- locks -- left out)."""
+    return sorted(p.name for p in root.iterdir() if p.name not in _OWN) if root.exists() else []
+
+
+def _temps(root):
+    return [p.name for p in root.rglob("*") if files.parse_temp(p.name)] if root.exists() else []
+
+
+_OWN = (store.LOCKS, store.QUARANTINE)
 
 
 # --- keys --------------------------------------------------------------------------------
@@ -203,7 +211,7 @@ def test_interrupted_sweep_resumes_without_recomputing(tmp_path):
     finished = _dirs(root)
     assert len(finished) == 2  # two complete runs, nothing half-written
     assert all(store.is_complete(root / k) for k in finished)
-    assert not [n for n in finished if n.startswith(".tmp-")]
+    assert not _temps(root)
     mtimes = {k: (root / k / "meta.json").stat().st_mtime_ns for k in finished}
 
     resumed = sweep.run_sweep(_specs(), root=root, workers=1, progress=False)
@@ -229,22 +237,31 @@ def test_a_failed_write_leaves_no_directory(tmp_path, monkeypatch):
     assert _dirs(root) == []  # neither the run nor its temporary directory
 
 
-def test_stale_temporary_directories_are_removed(tmp_path):
+def test_clean_stale_removes_only_the_projects_dead_temporaries(tmp_path):
     root = tmp_path / "runs"
     root.mkdir()
     dead = subprocess.Popen([sys.executable, "-c", "pass"])
     dead.wait()
-    host = socket.gethostname()
-    stale = root / f".tmp-0123456789ab-{host}-{dead.pid}-abcd1234"
+    ours = files.temp_name("0123456789ab")
+    stale = root / ours.replace(f".{os.getpid()}.", f".{dead.pid}.", 1)
     stale.mkdir()
     (stale / "episodes.parquet").write_bytes(b"half")
-    live = root / f".tmp-0123456789ab-{host}-{os.getpid()}-abcd1234"  # ours: kept
+    stale_file = root / files.temp_name("x.png").replace(f".{os.getpid()}.", f".{dead.pid}.", 1)
+    stale_file.write_bytes(b"half")
+    live = root / ours  # this process's: kept
     live.mkdir()
-    incomplete = root / "fedcba987654"  # a run directory without meta.json
-    incomplete.mkdir()
+    # What a user keeps there is not the project's: never touched (issue 8: clean_stale
+    # used to remove any 12-hex directory without meta.json and any .tmp-* directory).
+    (root / "deadbeef0123").mkdir()
+    (root / "deadbeef0123" / "thesis.tex").write_text("chapter 1")
+    (root / ".tmp-foo").mkdir()
+    (root / ".tmp-foo" / "notes").write_text("mine")
+    (root / f".tmp-0123456789ab-{socket.gethostname()}-{dead.pid}-abcd1234").mkdir()
     removed = store.clean_stale(root)
-    assert sorted(p.name for p in removed) == sorted([stale.name, incomplete.name])
-    assert _dirs(root) == [live.name]
+    assert sorted(p.name for p in removed) == sorted([stale.name, stale_file.name])
+    assert (root / "deadbeef0123" / "thesis.tex").read_text() == "chapter 1"
+    assert (root / ".tmp-foo" / "notes").read_text() == "mine"
+    assert live.is_dir() and len(list(root.iterdir())) == 4
 
 
 def test_load_policy_rebuilds_the_greedy_policy(tmp_path):

@@ -15,7 +15,7 @@ from typing import Any
 
 import pandas as pd
 
-from replication import authors, evidence, paths, scenarios
+from replication import authors, evidence, files, paths, scenarios
 from replication.analysis.display import fmt
 from replication.analysis.measures import parting_across, run_summary
 from replication.analysis.stats import APPROX, MIN_SEEDS, N_BOOT, VERDICTS
@@ -366,9 +366,7 @@ def build(
 def write(text: str, path: str | Path | None = None) -> Path:
     """Writes the report (default ``results/REPORT.md``)."""
     p = Path(path) if path is not None else paths.report()
-    p.parent.mkdir(parents=True, exist_ok=True)
-    p.write_text(text)
-    return p
+    return files.write_text(p, text)  # a temporary name, renamed when complete
 
 
 def update_floor(fl: Mapping[str, Any], path: str | Path | None = None) -> bool:

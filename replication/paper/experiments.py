@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from replication import controllers, parameters, paths, scenarios
+from replication import controllers, files, parameters, paths, scenarios
 from replication import env as env_mod
 from replication.agents import STANDARD_DQN
 from replication.analysis import measures
@@ -307,7 +307,7 @@ def run_fig8(
         scenario, seeds, iterations, learned=learned, recording=recording, record_seeds=record_seeds
     )
     table.attrs = _settings(scenario, seeds, episodes, iterations, include_dqn)
-    table.to_parquet(rollouts_path(scenario), index=False)
+    files.write_table(table, rollouts_path(scenario))
     return table
 
 

@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from replication import evidence, paths, scenarios
+from replication import evidence, files, paths, scenarios
 from replication.analysis.stats import bootstrap
 from replication.paper import experiments
 
@@ -191,7 +191,7 @@ def run_match(
         frames.append(fingerprint_values(variant, sc, over, seeds, lengths))
     values = pd.concat(frames, ignore_index=True)
     values.attrs = _settings(names, bases, seeds, episodes, iterations)
-    values.to_parquet(values_path(), index=False)
+    files.write_table(values, values_path())
     return values
 
 

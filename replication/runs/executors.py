@@ -10,6 +10,12 @@ worker; ``dask`` submits to ``dask.distributed.Client(address)``, the address fr
 ``DASK_SCHEDULER`` (e.g. ``tcp://10.0.0.5:8786``) unless given, or to a local cluster.
 With ``DASK_SCHEDULER`` set, the default executor is ``dask``. Specs cross a process
 boundary as plain data (:meth:`RunSpec.to_dict`).
+
+Workers never outlive the process that started them: each local pool worker calls
+:func:`replication.lifetime.die_with_parent` first (a parent-death signal and a parent-pid
+watchdog), so a killed pipeline or notebook kernel leaves no worker computing. A Dask
+scheduler is contacted once, up front, with a short timeout (:func:`check_scheduler`), and
+``REPLICATION_WORKERS`` is checked and capped at the core count (:func:`workers`).
 """
 
 from __future__ import annotations
@@ -23,6 +29,7 @@ import sys
 import tempfile
 import threading
 import time
+import urllib.parse
 from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from pathlib import Path
@@ -31,15 +38,17 @@ from typing import Any
 from tqdm import tqdm as tqdm_std
 from tqdm.auto import tqdm as tqdm_auto
 
-from replication import train
+from replication import lifetime, train
 from replication.runs.spec import RunSpec
-from replication.validation import Choice, SweepError
+from replication.validation import POSITIVE, Choice, SettingError, SweepError, fail
 
 #: Environment variable naming a Dask scheduler (``tcp://host:port``).
 DASK_ENV = "DASK_SCHEDULER"
 #: Environment variable with the default number of local worker processes.
 WORKERS_ENV = "REPLICATION_WORKERS"
 EXECUTORS = ("local", "dask")
+#: How long a Dask scheduler may take to answer, s (a closed port fails at once).
+DASK_TIMEOUT_S = 5.0
 #: Serialises training inside one process (threads of one Dask worker): a batch's timing
 #: is its own, and torch's thread setting is global.
 _TRAIN_LOCK = threading.Lock()
@@ -155,11 +164,60 @@ def resolve_executor(executor: str | None, address: str | None, client) -> str:
 
 
 def workers(n: int | None) -> int:
-    """``n``, else ``$REPLICATION_WORKERS``, else one per core."""
-    if n:
-        return int(n)
+    """``n``, else ``$REPLICATION_WORKERS``, else one per core; at most one per core.
+
+    Raises:
+        SweepError: ``n`` is not an integer >= 1.
+        SettingError: ``$REPLICATION_WORKERS`` is set but not an integer >= 1.
+    """
+    cores = os.cpu_count() or 1
+    if n is not None:
+        return min(POSITIVE.check("workers", n, SweepError, "argument"), cores)
     env = os.environ.get(WORKERS_ENV, "").strip()
-    return int(env) if env.isdigit() and int(env) > 0 else (os.cpu_count() or 1)
+    if not env:
+        return cores
+    if not (env.isdigit() and int(env) >= 1):
+        fail(SettingError, WORKERS_ENV, env, f"an integer >= 1 (capped at the {cores} cores)")
+    return min(int(env), cores)
+
+
+def check_scheduler(address: str | None = None, timeout: float = DASK_TIMEOUT_S) -> str | None:
+    """Contacts the Dask scheduler (``address``, else ``$DASK_SCHEDULER``) once, with a
+    short timeout; returns the address (None when none is named).
+
+    A ``tcp://`` or ``tls://`` address is tried with a plain TCP connection (no Dask
+    import): an unreachable scheduler fails here, in seconds, not 30 s into a sweep.
+
+    Raises:
+        SettingError: a malformed address, or a scheduler that does not answer.
+    """
+    named = address if address else os.environ.get(DASK_ENV, "").strip()
+    if not named:
+        return None
+    what = "argument" if address else None
+    name = "address" if address else DASK_ENV
+    allowed = "a Dask scheduler address tcp://host:port"
+    try:
+        url = urllib.parse.urlsplit(named if "://" in named else f"tcp://{named}")
+        host, port = url.hostname, url.port
+    except ValueError:
+        host = port = None
+    if not host or port is None:
+        fail(SettingError, name, named, allowed, what)
+    if url.scheme not in ("tcp", "tls"):
+        return named  # another transport (inproc, ucx...): Dask's own timeout applies
+    try:
+        socket.create_connection((host, port), timeout=timeout).close()
+    except OSError as err:
+        reason = err.strerror or type(err).__name__
+        fail(
+            SettingError,
+            name,
+            named,
+            f"{allowed} that answers within {timeout:g} s ({reason})",
+            what,
+        )
+    return named
 
 
 def describe(kind: str, n_todo: int, n_workers: int | None, address: str | None, client) -> str:
@@ -199,7 +257,9 @@ def run_local(todo: list[RunSpec], n_workers: int | None, handle: Callable) -> F
         return failures
     ctx = multiprocessing.get_context("spawn")
     n = min(n, len(work))
-    with ProcessPoolExecutor(max_workers=n, mp_context=ctx) as pool:
+    # Each worker's first act, before the heavy imports: end with this process.
+    life = {"initializer": lifetime.die_with_parent, "initargs": (os.getpid(),)}
+    with ProcessPoolExecutor(max_workers=n, mp_context=ctx, **life) as pool:
         pending = {pool.submit(compute_batch, [s.to_dict() for s in b]): b for b in work}
         try:
             while pending:
@@ -237,7 +297,7 @@ def run_dask(
         if client is None:
             address = address or os.environ.get(DASK_ENV)
             if address:
-                client = stack.enter_context(Client(address))
+                client = stack.enter_context(Client(address, timeout=DASK_TIMEOUT_S))
             else:  # no scheduler named: a local cluster, one single-threaded worker per core
                 cluster = stack.enter_context(
                     LocalCluster(
@@ -278,14 +338,15 @@ class Progress:
     and the time left.
 
     A text bar on stderr in a terminal and under ``make replicate`` (``text=True``: the
-    pipeline echoes its notebooks' stderr), a widget in JupyterLab (``tqdm.auto``);
-    nothing when disabled. One line before it says how many runs there are, how many
+    pipeline echoes its notebooks' stderr, and a line per computed run goes to its log,
+    written above the bar), a widget in JupyterLab (``tqdm.auto``); nothing when disabled. One line before it says how many runs there are, how many
     are cached and where the others go.
     """
 
     def __init__(
         self, label: str, total: int, cached: int, enabled: bool, where: str, text: bool = False
     ):
+        self.text = text
         self.label = f"[{label}] " if label else ""
         self.total, self.cached, self.done = total, cached, cached
         self.enabled = enabled
@@ -320,6 +381,12 @@ class Progress:
         rate = self.iterations / max(time.perf_counter() - self.t0, 1e-9)
         self.bar.set_postfix_str(f"{rate:,.0f} it/s", refresh=False)
         self.bar.update(1)
+        if self.text:  # the pipeline's log keeps a line per computed run, above the bar
+            self.bar.write(
+                f"{self.label}{self.done}/{self.total} done: {spec.label} "
+                f"({float(info.get('wall_time_s', 0.0)):.1f} s)",
+                file=sys.stdout,
+            )
 
     def close(self) -> None:
         """Closes the bar, if any."""

@@ -40,8 +40,8 @@ from replication.train import COLUMNS
 from replication.validation import (
     POSITIVE,
     SEED,
+    SEEDS,
     Choice,
-    ListOf,
     ReplicationError,
     SweepError,
     fail,
@@ -312,11 +312,11 @@ def grid(
         The checked specs, seeds innermost.
 
     Raises:
-        SweepError: an empty seed list or ``vary`` list, or any bad field, before
-            anything runs.
+        SweepError: an empty or repeated seed list, an empty ``vary`` list, or any bad
+            field, before anything runs.
     """
     seeds = list(seeds)
-    ListOf(SEED).check("seeds", seeds, SweepError, "argument")
+    SEEDS.check("seeds", seeds, SweepError, "argument")
     over = dict(overrides or {})
     if iterations is not None:
         POSITIVE.check("iterations", iterations, SweepError, "argument")

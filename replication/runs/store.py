@@ -1,49 +1,65 @@
-"""The run store: one directory per run key, written atomically, read back as tables.
+"""The run store: one directory per run key, verified on every read, written atomically.
 
 Each finished run is a directory ``results/runs/<key>/`` holding ``spec.json``,
 ``run.json`` (timing, host), ``episodes.parquet``, ``state.npz`` or ``state.pt`` and
-``meta.json``, written last. It is written into a temporary sibling
-``.tmp-<key>-<host>-<pid>-*`` and renamed into place, so a run directory is either
-complete or absent; an interrupted sweep leaves at most temporary directories, which
-:func:`clean_stale` removes. Only the process that called the sweep writes here (workers
-return bytes), so a Dask cluster needs no shared filesystem.
+``meta.json``. ``meta.json`` is written last and records each other file's SHA-256 and
+size, the key, and a digest of itself. The run is written into a temporary sibling (a
+:func:`replication.files.temp_name`) and renamed into place, so a run directory is either
+complete or absent.
+
+A cached run is used only if it passes :func:`problem`: every file matches its checksum,
+``meta.json`` is unedited and the recorded spec is the spec asked for. One that fails is
+moved aside into ``runs/.replication-quarantine/`` (never deleted), named in one
+:class:`CacheWarning` line, and recomputed by the sweep. :func:`clean_stale` removes only
+the project's own temporary names. While a process computes a run it holds an advisory
+lock on ``runs/.replication-locks/<key>`` (:func:`claim`), so two pipelines on one
+results directory share the work. Only the process that called the sweep writes here
+(workers return bytes), so a Dask cluster needs no shared filesystem.
 """
 
 from __future__ import annotations
 
+import hashlib
+import io
 import json
 import os
-import shutil
-import socket
-import tempfile
 import time
+import warnings
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 import pandas as pd
 
-from replication import paths
+from replication import files, paths
 from replication.agents import GreedyDQN, GreedyQTable
 from replication.runs.code_version import CODE_VERSION
-from replication.runs.spec import RunSpec
+from replication.runs.spec import RunSpec, canonical_json
 from replication.train import load_state as _load_state
 from replication.validation import ReplicationError, SweepError
 
-#: A run directory is complete once this file exists (``TrainResult.save`` writes it last).
+#: A run directory is complete once this file exists (written last).
 COMPLETE_MARKER = "meta.json"
-_TMP_PREFIX = ".tmp-"
-#: Temporary directories of other hosts are removed once older than this, s.
-_STALE_SECONDS = 24 * 3600.0
+#: Version of the ``meta.json`` layout (2: file checksums and a self-digest).
+STORE_FORMAT = 2
+#: Where runs that failed their check are moved (inside the runs directory).
+QUARANTINE = ".replication-quarantine"
+#: Where the per-key lock files live (inside the runs directory).
+LOCKS = ".replication-locks"
+
+
+class CacheWarning(UserWarning):
+    """A cached run failed its check: it was moved aside (and is recomputed by a sweep)."""
 
 
 def is_complete(run_dir: Path) -> bool:
-    """True once a run directory holds its completion marker (meta.json)."""
+    """True once a run directory holds its completion marker (meta.json); see
+    :func:`problem` for whether its contents can be trusted."""
     return (Path(run_dir) / COMPLETE_MARKER).is_file()
 
 
-def _root(root: str | Path | None, create: bool = False) -> Path:
-    return Path(root) if root is not None else paths.runs(create=create)
+def _root(root: str | Path | None) -> Path:
+    return Path(root) if root is not None else paths.runs(create=False)
 
 
 def run_dir(spec: RunSpec, root: str | Path | None = None) -> Path:
@@ -51,98 +67,248 @@ def run_dir(spec: RunSpec, root: str | Path | None = None) -> Path:
     return _root(root) / spec.key
 
 
+def state_file(spec: RunSpec) -> str:
+    """The name of a run's saved agent state."""
+    return "state.pt" if spec.kind == "dqn" else "state.npz"
+
+
+def _checksum(data: bytes) -> dict[str, Any]:
+    return {"sha256": hashlib.sha256(data).hexdigest(), "size": len(data)}
+
+
+def _self_digest(meta: Mapping[str, Any]) -> str:
+    body = {k: v for k, v in meta.items() if k != "digest"}
+    return hashlib.sha256(canonical_json(body).encode()).hexdigest()
+
+
+def _plain(obj: Any) -> Any:
+    """What ``obj`` reads back as from JSON (tuples become lists...)."""
+    return json.loads(json.dumps(obj))
+
+
 # --- writing ------------------------------------------------------------------------------
-def _tmp_name(key: str) -> str:
-    return f"{_TMP_PREFIX}{key}-{socket.gethostname()}-{os.getpid()}-"
+def _spec_json(spec: RunSpec) -> bytes:
+    record = {"spec": spec.to_dict(), "config": spec.config, "key": spec.key}
+    return json.dumps(record, indent=2, sort_keys=True).encode()
 
 
-def _write_files(directory: Path, spec: RunSpec, payload: Mapping[str, Any]) -> None:
-    """spec.json, run.json, the data files, then meta.json last."""
-    (directory / "spec.json").write_text(
-        json.dumps(
-            {"spec": spec.to_dict(), "config": spec.config, "key": spec.key},
-            indent=2,
-            sort_keys=True,
-        )
+def _meta_json(spec: RunSpec, trained: bytes, contents: Mapping[str, bytes]) -> bytes:
+    """The training loop's meta.json plus the key, the files' checksums and a self-digest."""
+    meta = json.loads(trained) if trained else {}
+    meta.update(
+        key=spec.key,
+        store_format=STORE_FORMAT,
+        files={name: _checksum(data) for name, data in sorted(contents.items())},
     )
-    (directory / "run.json").write_text(json.dumps(payload["info"], indent=2, sort_keys=True))
-    files = payload["files"]
-    for name in sorted(files):
-        if name != COMPLETE_MARKER:
-            (directory / name).write_bytes(files[name])
-    with open(directory / COMPLETE_MARKER, "wb") as fh:
-        fh.write(files[COMPLETE_MARKER])
+    meta["digest"] = _self_digest(meta)
+    return json.dumps(meta, indent=2, sort_keys=True).encode()
+
+
+def _write(path: Path, data: bytes) -> None:
+    with open(path, "wb") as fh:
+        fh.write(data)
         fh.flush()
         os.fsync(fh.fileno())
 
 
+def _write_files(directory: Path, spec: RunSpec, payload: Mapping[str, Any]) -> None:
+    """spec.json, run.json and the data files (each flushed to disk), then meta.json."""
+    contents = {
+        "spec.json": _spec_json(spec),
+        "run.json": json.dumps(payload["info"], indent=2, sort_keys=True).encode(),
+    }
+    produced = payload["files"]
+    for name in sorted(produced):
+        if name != COMPLETE_MARKER:
+            contents[name] = produced[name]
+    for name, data in contents.items():
+        _write(directory / name, data)
+    _write(directory / COMPLETE_MARKER, _meta_json(spec, produced.get(COMPLETE_MARKER), contents))
+
+
 def commit(root: Path, spec: RunSpec, payload: Mapping[str, Any]) -> Path:
-    """Writes a computed run atomically as ``root/<key>`` (temp dir, then rename)."""
+    """Writes a computed run atomically as ``root/<key>`` (temp dir, then rename).
+
+    If a directory of that name is already there, a verified copy of the run (another
+    writer finished first) is kept; anything else is quarantined, not deleted.
+    """
     root = Path(root)
     root.mkdir(parents=True, exist_ok=True)
     final = root / spec.key
-    tmp = Path(tempfile.mkdtemp(prefix=_tmp_name(spec.key), dir=root))
+    tmp = root / files.temp_name(spec.key)
     try:
+        tmp.mkdir()
         _write_files(tmp, spec, payload)
         try:
             os.rename(tmp, final)
         except OSError:
-            if not is_complete(final):  # a stale, incomplete directory of that name
-                shutil.rmtree(final, ignore_errors=True)
+            if not final.exists():
+                raise
+            why = problem(final, spec)
+            if why is not None:  # not this run: moved aside, then ours takes the name
+                quarantine(final, spec, why, "replaced by the run just computed")
                 os.rename(tmp, final)
             # else another writer finished the same run first: keep theirs
+        files.fsync(root)
     finally:
         if tmp.exists():
-            shutil.rmtree(tmp, ignore_errors=True)
+            files.remove(tmp)
     return final
 
 
-def _pid_alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
-
-
 def clean_stale(root: Path) -> list[Path]:
-    """Removes temporary directories left by interrupted sweeps; returns what it removed.
+    """Removes the temporary run directories of interrupted sweeps; returns them.
 
-    A ``.tmp-<key>-<host>-<pid>-*`` directory of this host is stale once its process is
-    gone; one of another host once older than a day. Incomplete run directories (no
-    ``meta.json``, e.g. written by hand or by an older tool) are removed too.
+    Only the project's own temporary names (:func:`replication.files.temp_name`) whose
+    process is gone are removed; any other directory or file is left alone.
     """
-    root = Path(root)
-    removed = []
-    if not root.is_dir():
-        return removed
-    host = socket.gethostname()
-    now = time.time()
-    for p in root.iterdir():
-        if not p.is_dir():
-            continue
-        if p.name.startswith(_TMP_PREFIX):
-            parts = p.name[len(_TMP_PREFIX) :].split("-")
-            stale = True
-            if len(parts) >= 3:
-                p_host, p_pid = "-".join(parts[1:-2]), parts[-2]
-                if p_host == host and p_pid.isdigit():
-                    stale = int(p_pid) != os.getpid() and not _pid_alive(int(p_pid))
-                else:
-                    stale = now - p.stat().st_mtime > _STALE_SECONDS
-            if stale:
-                shutil.rmtree(p, ignore_errors=True)
-                removed.append(p)
-        elif (
-            not is_complete(p)
-            and len(p.name) == 12
-            and all(c in "0123456789abcdef" for c in p.name)
-        ):
-            shutil.rmtree(p, ignore_errors=True)
-            removed.append(p)
-    return removed
+    return files.clean_stale(root)
+
+
+# --- checking -----------------------------------------------------------------------------
+def _integrity(d: Path) -> tuple[dict | None, str | None]:
+    """``(meta, None)`` if every file of ``d`` matches meta.json, else ``(None, why)``."""
+    try:
+        meta = json.loads((d / COMPLETE_MARKER).read_bytes())
+    except FileNotFoundError:
+        return None, "no meta.json"
+    except (OSError, ValueError) as err:
+        return None, f"meta.json is unreadable ({type(err).__name__})"
+    if not isinstance(meta, dict) or not isinstance(meta.get("files"), dict):
+        return None, "meta.json lists no checksums"
+    if meta.get("digest") != _self_digest(meta):
+        return None, "meta.json does not match its digest (edited)"
+    for name, want in sorted(meta["files"].items()):
+        try:
+            data = (d / name).read_bytes()
+        except OSError:
+            return None, f"{name} is missing"
+        if _checksum(data) != want:
+            return None, f"{name} does not match its checksum ({len(data)} bytes)"
+    return meta, None
+
+
+def problem(d: str | Path, spec: RunSpec) -> str | None:
+    """Why the directory ``d`` is not a verified copy of ``spec``'s run, or None.
+
+    Checks that meta.json is unedited and names this key; that it lists exactly this
+    run's files and each matches its SHA-256 and size; and that ``spec.json`` records
+    this run: its key, its resolved config, and a spec that resolves to that config.
+    """
+    d = Path(d)
+    meta, why = _integrity(d)
+    if why is not None:
+        return why
+    if meta.get("key") != spec.key:
+        return f"meta.json is run {meta.get('key')!r}'s"
+    wanted = {"spec.json", "run.json", "episodes.parquet", state_file(spec)}
+    if set(meta["files"]) != wanted:
+        return f"meta.json lists {sorted(meta['files'])}, not {sorted(wanted)}"
+    try:
+        stored = json.loads((d / "spec.json").read_bytes())
+        recorded = RunSpec.from_dict(stored["spec"])
+    except (OSError, ValueError, KeyError, TypeError, AttributeError, ReplicationError) as err:
+        return f"spec.json does not hold a spec ({type(err).__name__})"
+    # The resolved run must be the one asked for (its labels may differ: two specs that
+    # resolve to one config are one run, e.g. a scenario named or rebuilt by overrides).
+    if not (
+        stored.get("key") == spec.key
+        and stored.get("config") == _plain(spec.config)
+        and recorded.config == spec.config
+    ):
+        return "spec.json records another run than the one asked for"
+    return None
+
+
+def _warn(message: str) -> None:
+    """One warning line (no source line under it)."""
+    warnings.warn_explicit(message, CacheWarning, "replication.runs.store", 0)
+
+
+def quarantine(d: Path, spec: RunSpec | None, why: str, then: str) -> Path | None:
+    """Moves a run directory that failed its check into :data:`QUARANTINE`; one warning.
+
+    Returns the new place, or None if it could not be moved (then the warning says so).
+    """
+    d = Path(d)
+    label = f"run {spec.label} [{d.name}]" if spec is not None else f"run directory {d.name}"
+    dest = d.parent / QUARANTINE / f"{d.name}.{time.time_ns()}"
+    try:
+        dest.parent.mkdir(exist_ok=True)
+        os.rename(d, dest)
+    except OSError as err:
+        _warn(f"{label} failed its check ({why}) and could not be moved aside ({err.strerror})")
+        return None
+    _warn(f"{label} failed its check ({why}); moved to {dest}; {then}")
+    return dest
+
+
+def verified(root: str | Path, spec: RunSpec, then: str = "it is recomputed") -> bool:
+    """True if the store holds a verified copy of ``spec``'s run; a copy that fails the
+    check is quarantined (one warning naming the key) and False is returned."""
+    d = run_dir(spec, root)
+    if not d.exists():
+        return False
+    why = problem(d, spec)
+    if why is None:
+        return True
+    quarantine(d, spec, why, then)
+    return False
+
+
+def _checked_dir(spec: RunSpec, root: str | Path | None) -> Path:
+    """The run's directory, verified; else SweepError (after quarantining a bad copy)."""
+    d = run_dir(spec, root)
+    if not d.exists():
+        raise SweepError(f"run {spec.label} [{spec.key}] is not in {d.parent}; run the sweep first")
+    if not verified(root if root is not None else d.parent, spec, "run the sweep again"):
+        raise SweepError(
+            f"run {spec.label} [{spec.key}] failed its check (see the warning); "
+            "run the sweep again to recompute it"
+        )
+    return d
+
+
+# --- sharing the work between processes ---------------------------------------------------
+def lock(root: str | Path, key: str) -> files.FileLock:
+    """The advisory lock of one run key (held while the run is computed)."""
+    return files.FileLock(Path(root) / LOCKS / key)
+
+
+def claim(
+    root: str | Path, specs: Sequence[RunSpec]
+) -> tuple[dict[str, files.FileLock], list[RunSpec], list[RunSpec]]:
+    """Takes the free locks of ``specs``' keys without waiting.
+
+    Returns ``(held, mine, theirs)``: the locks taken (key -> lock), the runs to compute
+    here (locked and still not stored), and the runs another process is computing. Runs
+    that another process finished meanwhile are in neither list (their locks are freed).
+    """
+    held: dict[str, files.FileLock] = {}
+    mine, theirs = [], []
+    for spec in specs:
+        lk = lock(root, spec.key)
+        if not lk.acquire(blocking=False):
+            theirs.append(spec)
+        elif verified(root, spec):
+            lk.release()
+        else:
+            held[spec.key] = lk
+            mine.append(spec)
+    return held, mine, theirs
+
+
+def wait_for(root: str | Path, specs: Sequence[RunSpec]) -> list[RunSpec]:
+    """Waits until no other process computes ``specs``; returns those still not stored
+    (their computer stopped without finishing them). Holds no lock while it waits."""
+    missing = []
+    for spec in specs:
+        lk = lock(root, spec.key)
+        lk.acquire(blocking=True)
+        lk.release()
+        if not verified(root, spec):
+            missing.append(spec)
+    return missing
 
 
 # --- reading ------------------------------------------------------------------------------
@@ -154,12 +320,8 @@ def load_table(specs: Sequence[RunSpec], root: str | Path | None = None) -> pd.D
     """
     frames = []
     for spec in specs:
-        d = run_dir(spec, root)
-        if not is_complete(d):
-            raise SweepError(
-                f"run {spec.label} [{spec.key}] is not in {d.parent}; run the sweep first"
-            )
-        ep = pd.read_parquet(d / "episodes.parquet")
+        d = _checked_dir(spec, root)
+        ep = pd.read_parquet(io.BytesIO((d / "episodes.parquet").read_bytes()))
         for name, value in reversed(list(spec.columns.items())):
             ep.insert(0, name, [value] * len(ep))
         frames.append(ep)
@@ -176,8 +338,7 @@ def run_info(specs: Sequence[RunSpec], root: str | Path | None = None) -> pd.Dat
         if spec.key in seen:
             continue
         seen.add(spec.key)
-        d = run_dir(spec, root)
-        info = json.loads((d / "run.json").read_text()) if (d / "run.json").is_file() else {}
+        info = json.loads((_checked_dir(spec, root) / "run.json").read_bytes())
         rows.append({**spec.columns, **{k: v for k, v in info.items() if k != "key"}})
     return pd.DataFrame(rows)
 
@@ -203,12 +364,12 @@ def committed_since(t_unix: float, root: str | Path | None = None) -> list[dict[
 
 
 def load_state(spec: RunSpec, root: str | Path | None = None) -> dict:
-    """The final agent state of a finished run (numpy arrays or a torch state dict)."""
-    d = run_dir(spec, root)
-    path = d / ("state.pt" if spec.kind == "dqn" else "state.npz")
-    if not path.is_file():
-        raise SweepError(f"run {spec.label} [{spec.key}] has no saved state in {d}")
-    return _load_state(path)
+    """The final agent state of a finished run (numpy arrays or a torch state dict).
+
+    Raises:
+        SweepError: the run is not stored, or failed its check (then it is quarantined).
+    """
+    return _load_state(_checked_dir(spec, root) / state_file(spec))
 
 
 def load_policy(spec: RunSpec, root: str | Path | None = None):
@@ -228,9 +389,10 @@ def read_all(
     iterations: int | None = None,
     seeds: Sequence[int] | None = None,
 ) -> list[RunSpec]:
-    """Specs of every complete run of this code version in the store, optionally only
-    those of given settings. Runs of another code version (or an unreadable
-    ``spec.json``) are skipped: their keys are not this checkout's.
+    """Specs of every verified run of this code version in the store, optionally only
+    those of given settings. Runs of another code version are skipped (their keys are
+    not this checkout's); a run of this store format that fails its check (a garbage
+    ``spec.json``, a file that does not match its checksum) is quarantined and skipped.
 
     Args:
         root: the runs directory (default ``results/runs``).
@@ -243,16 +405,23 @@ def read_all(
     if not root.is_dir():
         return out
     for d in sorted(root.iterdir()):
-        if not (d.is_dir() and is_complete(d) and (d / "spec.json").is_file()):
-            continue
-        stored = json.loads((d / "spec.json").read_text())
-        if stored.get("config", {}).get("code") != CODE_VERSION:
+        if not (d.is_dir() and is_complete(d)) or files.parse_temp(d.name) is not None:
             continue
         try:
+            meta = json.loads((d / COMPLETE_MARKER).read_bytes())
+            if not isinstance(meta, dict) or "store_format" not in meta:
+                continue  # an older store's run: no key of this code points at it
+            stored = json.loads((d / "spec.json").read_bytes())
+            if stored.get("config", {}).get("code") != CODE_VERSION:
+                continue
             spec = RunSpec.from_dict(stored["spec"])
-        except (KeyError, TypeError, ReplicationError):
+        except (OSError, ValueError, KeyError, TypeError, AttributeError, ReplicationError):
+            spec = None
+        if spec is None or spec.key != d.name:
+            why = _integrity(d)[1] or "spec.json does not rebuild this run"
+            quarantine(d, None, why, "it is recomputed by the sweep that needs it")
             continue
-        if spec.key != d.name:
+        if not verified(root, spec, "it is recomputed by the sweep that needs it"):
             continue
         if episodes is not None and spec.episodes != episodes:
             continue

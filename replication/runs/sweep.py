@@ -8,7 +8,10 @@ read back as one tidy table.
 
 Runs are keyed (:mod:`replication.runs.spec`), so a rerun computes only what changed and
 an interrupted sweep resumes where it stopped (:mod:`replication.runs.store`); where they
-are computed is :mod:`replication.runs.executors`.
+are computed is :mod:`replication.runs.executors`. Before anything is computed the sweep
+checks every cached run (a copy that fails is quarantined and recomputed), the workers
+setting, the Dask scheduler and that the runs directory can be written; a run another
+process is computing (its key's lock is held) is waited for, not computed twice.
 """
 
 from __future__ import annotations
@@ -21,7 +24,7 @@ from typing import Any
 
 import pandas as pd
 
-from replication import paths
+from replication import files, paths
 from replication.runs import executors, store
 from replication.runs.spec import RunSpec, validate
 from replication.validation import SweepError
@@ -66,47 +69,72 @@ def run_sweep(
     Raises:
         SweepError: a bad spec (before anything runs), or runs that failed (after the
             others were committed).
+        SettingError: a bad ``REPLICATION_WORKERS``, or a Dask scheduler that does not
+            answer (before anything runs).
+        StorageError: runs to compute and a runs directory that cannot be written
+            (before anything runs).
     """
     specs = list(specs)
     validate(specs)
     kind = executors.resolve_executor(executor, address, client)
-    root = Path(root) if root is not None else paths.runs()
-    root.mkdir(parents=True, exist_ok=True)
+    root = Path(root) if root is not None else paths.runs(create=False)
     store.clean_stale(root)
     label = os.environ.get(LABEL_ENV, "") if label is None else label
 
     unique: dict[str, RunSpec] = {}
     for s in specs:
         unique.setdefault(s.key, s)
-    cached = [k for k in unique if store.is_complete(root / k)]
+    cached = [k for k, s in unique.items() if store.verified(root, s)]
     todo = [s for k, s in unique.items() if k not in set(cached)]
     where = executors.describe(kind, len(todo), workers, address, client)
+    if todo:
+        if kind == "dask" and client is None:
+            executors.check_scheduler(address)
+        files.ensure_writable(root, "runs")
     # Under the pipeline (its notebook's name set), a text bar: it goes to make's stderr.
     text = bool(os.environ.get(LABEL_ENV))
     bar = executors.Progress(label, len(unique), len(cached), progress, where, text)
 
     computed: list[str] = []
+    held: dict[str, files.FileLock] = {}
 
     def handle(spec: RunSpec, payload: Mapping[str, Any]) -> None:
         # When this process committed it (the pipeline's floor counts the runs it computed).
         payload = {**payload, "info": {**payload["info"], "committed_unix": time.time()}}
         run_dir = store.commit(root, spec, payload)
         computed.append(spec.key)
+        if spec.key in held:  # another process waiting for this run may go on
+            held.pop(spec.key).release()
         bar.update(spec, payload["info"])
         if on_result is not None:
             on_result(spec, run_dir)
 
     t0 = time.perf_counter()
+    failures: executors.Failures = []
+    remaining = todo
     try:
-        if not todo:
-            failures = []
-        elif kind == "local":
-            failures = executors.run_local(todo, workers, handle)
-        else:
-            failures = executors.run_dask(todo, address, client, workers, handle)
+        while remaining:
+            taken, mine, theirs = store.claim(root, remaining)
+            held.update(taken)
+            try:
+                if mine and kind == "local":
+                    failures += executors.run_local(mine, workers, handle)
+                elif mine:
+                    failures += executors.run_dask(mine, address, client, workers, handle)
+            finally:
+                for lk in held.values():
+                    lk.release()
+                held.clear()
+            if theirs and progress:
+                print(
+                    f"{bar.label}waiting for {len(theirs)} runs another process is computing",
+                    flush=True,
+                )
+            remaining = store.wait_for(root, theirs)  # those it did not finish, if any
     finally:
         bar.close()
     wall = time.perf_counter() - t0
+    cached = [k for k in unique if k not in set(computed)]  # here before, or by another
     if failures:
         lines = "\n".join(f"  {s.label} [{s.key}]: {type(e).__name__}: {e}" for s, e in failures)
         raise SweepError(

@@ -1,0 +1,146 @@
+"""Atomic outputs (one helper everywhere), the project's own temporary names, and the
+per-run lock that lets two sweeps share the work."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import threading
+import time
+
+import matplotlib.pyplot as plt
+import pandas as pd
+import pytest
+
+from replication import figures, files, recording
+from replication.outputs import report
+from replication.runs import executors, spec, store, sweep
+
+TINY = {"scenario": "learnable", "episodes": 4, "iterations": 40}
+
+
+def _temps(d):
+    return [p.name for p in d.rglob("*") if files.parse_temp(p.name)]
+
+
+def test_atomic_path_replaces_only_when_the_write_completes(tmp_path):
+    target = tmp_path / "out" / "table.csv"
+    files.write_text(target, "old\n")
+    with pytest.raises(RuntimeError):
+        with files.atomic_path(target) as tmp:
+            tmp.write_text("half")
+            raise RuntimeError("disk full")
+    assert target.read_text() == "old\n" and not _temps(tmp_path)
+    with files.atomic_path(target) as tmp:
+        assert tmp.parent == target.parent and tmp.name.endswith(".table.csv")
+        assert not target.read_text() == "new\n"
+        tmp.write_text("new\n")
+    assert target.read_text() == "new\n" and not _temps(tmp_path)
+    with pytest.raises(FileNotFoundError, match="nothing was written"):
+        with files.atomic_path(tmp_path / "never.txt"):
+            pass
+    assert not (tmp_path / "never.txt").exists()
+
+
+def test_write_table_by_suffix(tmp_path):
+    t = pd.DataFrame({"a": [1, 2], "b": ["x", "y"]})
+    pd.testing.assert_frame_equal(pd.read_csv(files.write_table(t, tmp_path / "t.csv")), t)
+    pd.testing.assert_frame_equal(pd.read_parquet(files.write_table(t, tmp_path / "t.parquet")), t)
+
+
+def test_a_failed_figure_save_leaves_no_partial_file(tmp_path, monkeypatch):
+    fig, ax = plt.subplots()
+    ax.plot([0, 1])
+    real = fig.savefig
+
+    def savefig(path, **kw):
+        if kw.get("format") == "pdf":
+            open(path, "wb").write(b"%PDF-1.4 half")
+            raise OSError("No space left on device")
+        return real(path, **kw)
+
+    monkeypatch.setattr(fig, "savefig", savefig)
+    with pytest.raises(OSError, match="No space"):
+        figures.save(fig, "fig_x", pd.DataFrame({"a": [1]}), directory=tmp_path)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["fig_x.png"]  # complete, renamed
+
+
+def test_report_and_recording_are_renamed_when_complete(tmp_path):
+    path = report.write("# Report\n", tmp_path / "REPORT.md")
+    assert path.read_text() == "# Report\n" and not _temps(tmp_path)
+    rrd = tmp_path / "rec.rrd"
+    with pytest.raises(RuntimeError):
+        with recording.Recording(rrd):
+            assert _temps(tmp_path) and not rrd.exists()  # written under a temporary name
+            raise RuntimeError("interrupted")
+    assert not rrd.exists() and not _temps(tmp_path)  # an interrupted recording is dropped
+    with recording.Recording(rrd):
+        pass
+    assert rrd.is_file() and not _temps(tmp_path)
+
+
+def test_clean_stale_removes_only_temporaries_of_dead_processes(tmp_path):
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    mine = tmp_path / files.temp_name("a.png")
+    theirs = tmp_path / mine.name.replace(f".{os.getpid()}.", f".{dead.pid}.", 1)
+    other_host = tmp_path / ".replication-tmp.elsewhere.1.abcd.b.png"
+    for p in (mine, theirs, other_host):
+        p.write_bytes(b"x")
+    users = ["a.png", ".replication-notes", ".replication-tmp.notes", ".tmp-x"]
+    for name in users:
+        (tmp_path / name).write_text("user")
+    assert files.clean_stale(tmp_path) == [theirs]
+    assert {p.name for p in tmp_path.iterdir()} == {mine.name, other_host.name, *users}
+    assert files.parse_temp(".replication-tmp.notes") is None
+
+
+def test_ensure_writable_names_the_directory(tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    with pytest.raises(files.StorageError, match="directory 'runs' is .*allowed: a directory"):
+        files.ensure_writable(blocker / "runs", "runs")
+
+
+def test_file_lock_excludes_a_second_holder_until_released(tmp_path):
+    a, b = files.FileLock(tmp_path / "k"), files.FileLock(tmp_path / "k")
+    assert a.acquire(blocking=False) and a.held
+    assert not b.acquire(blocking=False)
+    a.release()
+    assert b.acquire(blocking=False)
+    b.release()
+
+
+def _specs():
+    return spec.grid("qlearning", seeds=[0, 1], vary={"alpha": [0.7, 0.8]}, gamma=0.999, **TINY)
+
+
+@pytest.mark.parametrize("finishes", [True, False], ids=["other-finishes", "other-dies"])
+def test_a_run_locked_by_another_process_is_waited_for_not_computed_twice(tmp_path, finishes):
+    root = tmp_path / "runs"
+    specs = _specs()
+    busy = specs[1]
+    other = store.lock(root, busy.key)  # "another process" computing one run
+    assert other.acquire(blocking=False)
+    result = {}
+    t = threading.Thread(
+        target=lambda: result.update(
+            table=sweep.run_sweep(specs, root=root, workers=1, progress=False)
+        )
+    )
+    t.start()
+    deadline = time.monotonic() + 60
+    while not all(store.is_complete(root / s.key) for s in specs if s is not busy):
+        assert time.monotonic() < deadline
+        time.sleep(0.05)
+    time.sleep(0.2)
+    assert not (root / busy.key).exists()  # waiting, not computing it
+    if finishes:
+        store.commit(root, busy, executors.compute(busy))
+    other.release()
+    t.join(60)
+    computed = result["table"].attrs["sweep"]["computed"]
+    assert (busy.key in computed) is not finishes  # computed here only if the other died
+    assert len(computed) == 3 + (not finishes)
+    assert all(store.problem(root / s.key, s) is None for s in specs)
