@@ -6,6 +6,7 @@ import hashlib
 import json
 import math
 import re
+import subprocess
 
 import numpy as np
 import pandas as pd
@@ -387,3 +388,21 @@ def test_the_physics_floor_counts_the_runs_computed_in_this_pipeline_run(tmp_pat
 def test_bare_step_timing_is_a_few_microseconds():
     b = provenance.bare_step_us("learnable", iterations=2000, rounds=1)
     assert 0.1 < b < 1000.0
+
+
+def test_provenance_calls_a_change_to_results_no_uncommitted_change(tmp_path, monkeypatch):
+    # A throwaway repository: one committed file of code and one under results/.
+    def git(*args):
+        subprocess.run(["git", "-C", str(tmp_path), *args], check=True, capture_output=True)
+
+    git("init", "-q")
+    (tmp_path / "code.py").write_text("x = 1\n")
+    (tmp_path / "results").mkdir()
+    (tmp_path / "results" / "REPORT.md").write_text("old\n")
+    git("add", ".")
+    git("-c", "user.name=t", "-c", "user.email=t@t", "commit", "-qm", "init")
+    monkeypatch.setattr(provenance.paths, "REPO_ROOT", tmp_path)
+    (tmp_path / "results" / "REPORT.md").write_text("new\n")
+    assert not provenance.provenance()["git_commit"].endswith("(uncommitted changes)")
+    (tmp_path / "code.py").write_text("x = 2\n")
+    assert provenance.provenance()["git_commit"].endswith("(uncommitted changes)")

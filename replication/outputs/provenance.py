@@ -50,6 +50,10 @@ PACKAGES = (
 )
 
 
+#: What "uncommitted changes" looks at: the repository but for the outputs being written.
+CODE_PATHSPEC: tuple[str, ...] = (".", ":(exclude)results")
+
+
 def _git(*args: str) -> str:
     try:
         out = subprocess.run(
@@ -67,7 +71,8 @@ def provenance(
 ) -> dict[str, Any]:
     """Commit, lock hash, package versions, machine, and the sweep's wall time and speed."""
     commit = _git("rev-parse", "HEAD")
-    dirty = bool(_git("status", "--porcelain", "--untracked-files=no"))
+    # Uncommitted changes to the code, not to results/ (the pipeline itself is rewriting it).
+    dirty = bool(_git("status", "--porcelain", "--untracked-files=no", "--", *CODE_PATHSPEC))
     lock = paths.ENVIRONMENT_LOCK
     versions = {}
     for p in PACKAGES:
