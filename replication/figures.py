@@ -9,14 +9,21 @@ in a notebook. Intervals are :func:`replication.analysis.stats.bootstrap`'s. Tit
 * Fig. 1 :func:`model_block_diagram`, Fig. 3 :func:`controller_block_diagram` -- drawn
   with matplotlib patches;
 * Fig. 2 :func:`robot_render` -- an offscreen MuJoCo render in place of the Gazebo picture;
-* Figs. 4, 6, 7 :func:`rewards_vs_episodes` -- the mean over seeds with a 95 % bootstrap
-  interval and each seed's curve faint; optionally the authors' 100-episode moving average;
+* Figs. 4, 6, 7 :func:`rewards_vs_episodes` -- as run, small multiples (one panel per
+  alpha) of the per-episode median over seeds and each seed's 100-episode moving average;
+  with the authors' moving average, the curves overlaid as the mean over seeds with a 95 %
+  bootstrap interval, or each seed's line where some seeds reach the cap and others do
+  not. Every curve says how many of its seeds reach the cap ("2 of 5 seeds reach 2000"),
+  and alphas whose runs are identical are one curve, labelled so;
+  :func:`rewards_grid` -- the same per (learner, scenario) panel;
 * Fig. 5 :func:`dqn_architecture` -- read from an actual :class:`~replication.agents.QNetwork`;
 * Fig. 8 :func:`pitch_response` -- pitch against time of every controller and learner.
 """
 
 from __future__ import annotations
 
+import math
+import re
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
@@ -36,6 +43,7 @@ from torch import nn  # noqa: E402
 from replication import env as env_mod  # noqa: E402
 from replication import files, model, paths, scenarios  # noqa: E402
 from replication.agents import DQNConfig, QNetwork  # noqa: E402
+from replication.analysis import measures  # noqa: E402
 from replication.analysis.stats import CI_LEVEL, bootstrap  # noqa: E402
 from replication.env import PAPER_ACTIONS  # noqa: E402
 
@@ -116,7 +124,7 @@ def curve_stats(
     level: float = CI_LEVEL,
     seed: int = 0,
 ) -> tuple[pd.DataFrame, pd.DataFrame]:
-    """Per curve and episode: the mean over seeds and a percentile-bootstrap interval.
+    """Per curve and episode: the mean over seeds, a percentile-bootstrap interval, the median.
 
     Each seed's curve is smoothed first (if ``moving_average``); seeds are resampled with
     replacement ``n_boot`` times and the interval is the ``(1 - level)/2`` and
@@ -125,7 +133,7 @@ def curve_stats(
 
     Returns:
         ``(summary, per_seed)``: summary columns ``*by, episode, mean, ci_lo, ci_hi,
-        n_seeds``; per_seed columns ``*by, seed, episode, value``.
+        n_seeds, median``; per_seed columns ``*by, seed, episode, value``.
     """
     by = list(by)
     rows = []
@@ -150,6 +158,7 @@ def curve_stats(
                     "ci_lo": lo,
                     "ci_hi": hi,
                     "n_seeds": np.sum(~np.isnan(m), axis=1),
+                    "median": wide.median(axis=1, skipna=True).to_numpy(),
                 }
             )
         )
@@ -166,6 +175,167 @@ def _hue_label(v) -> str:
     return f"{v:g}" if isinstance(v, (float, np.floating)) else str(v)
 
 
+#: Greek names of the hue columns in legends and panel titles.
+HUE_NAMES = {"alpha": "α", "gamma": "γ"}
+
+
+def display_label(text: str) -> str:
+    """A label as a figure prints it: ``5 deg`` as ``5°`` (scenario and ablation names
+    spell degrees out; figures print the sign)."""
+    return re.sub(r"(\d)\s*deg\b", r"\1°", str(text))
+
+
+def seeds_reaching_cap(
+    table: pd.DataFrame, by: Sequence[str] = (), cap: float | None = None
+) -> pd.DataFrame:
+    """Per curve and seed: did the seed have a full-length episode, and when first?
+
+    A full-length episode is :func:`replication.analysis.measures.full_episodes`'s (the
+    table's ``truncated``); a table without that column counts a return of at least
+    ``cap`` (default: its ``max_iterations``).
+
+    Returns:
+        Columns ``*by, seed, reached`` (bool) and ``first_full`` (episode, inf if never).
+    """
+    by = list(by)
+    rows = []
+    for keys, g in table.groupby([*by, "seed"], sort=False, dropna=False):
+        keys = keys if isinstance(keys, tuple) else (keys,)
+        run = g.sort_values("episode")
+        if "truncated" in run:
+            first = measures.first_full_episode(run)[0]
+        else:
+            top = cap if cap is not None else float(run["max_iterations"].iloc[0])
+            hit = np.flatnonzero(run["return"].to_numpy(dtype=float) >= top)
+            first = float(hit[0] + 1) if len(hit) else math.inf
+        rows.append({**dict(zip([*by, "seed"], keys, strict=True)), "first_full": first})
+    out = pd.DataFrame(rows, columns=[*by, "seed", "first_full"])
+    out.insert(len(by) + 1, "reached", np.isfinite(out["first_full"].to_numpy(dtype=float)))
+    return out
+
+
+def reach_count(table: pd.DataFrame, cap: float | None = None) -> tuple[int, int]:
+    """``(k, n)``: ``k`` of the ``n`` seeds of one curve have a full-length episode."""
+    r = seeds_reaching_cap(table, cap=cap)
+    return int(r["reached"].sum()), len(r)
+
+
+def reach_text(k: int, n: int, cap: float | None) -> str:
+    """``k of n seeds reach <cap>`` (``reach the cap`` if the cap is unknown)."""
+    top = f"{cap:g}" if cap is not None else "the cap"
+    return f"{k} of {n} seed{'s' if n != 1 else ''} reach{'es' if n == 1 else ''} {top}"
+
+
+def identical_levels(table: pd.DataFrame, hue: str) -> list[list]:
+    """The ``hue`` levels in the table's order, those whose runs are identical episode for
+    episode for every seed (:func:`replication.analysis.measures.identical_across`) in one
+    group; every other level alone."""
+    levels = list(dict.fromkeys(table[hue].tolist()))
+    if all(isinstance(v, (int, float, np.number)) for v in levels):
+        levels = sorted(levels)
+    needed = {"length", "seed", "episode"}
+    if hue not in measures.CONFIG_COLUMNS or not needed <= set(table.columns) or len(levels) < 2:
+        return [[v] for v in levels]
+    same = measures.identical_across(table, hue)
+    groups: list[list] = []
+    seen: set = set()
+    merged = [set(vs) for vs in same[hue]] if len(same) else []
+    for v in levels:
+        if v in seen:
+            continue
+        group = next((m for m in merged if v in m), {v})
+        ordered = [u for u in levels if u in group]
+        groups.append(ordered)
+        seen.update(ordered)
+    return groups
+
+
+def curve_label(levels: Sequence, hue: str, name: str | None = None) -> str:
+    """``α 0.7``, or for identical runs ``α 0.65 = 0.7 = 0.8, identical runs``."""
+    name = name or HUE_NAMES.get(hue, hue)
+    values = " = ".join(_hue_label(v) for v in sorted(levels))
+    return f"{name} {values}" + (", identical runs" if len(levels) > 1 else "")
+
+
+def _cap_of(table: pd.DataFrame, cap: float | None) -> float | None:
+    if cap is not None:
+        return cap
+    if "max_iterations" in table and table["max_iterations"].nunique() == 1:
+        return float(table["max_iterations"].iloc[0])
+    return None
+
+
+def _raw_panel(
+    ax: plt.Axes, sub: pd.DataFrame, colour, window: int, cap: float | None
+) -> tuple[int, int]:
+    """One curve's raw rewards: the per-episode median over seeds in a light line, each
+    seed's ``window``-episode moving average on top, and ``k of n seeds reach <cap>``."""
+    wide = sub.pivot_table(index="episode", columns="seed", values="return", aggfunc="first")
+    wide = wide.sort_index()
+    ax.plot(wide.index, wide.median(axis=1), color=colour, alpha=0.3, lw=0.5, zorder=1)
+    for s in wide.columns:
+        ma = smooth(wide[s].dropna(), window)
+        ax.plot(ma.index, ma.to_numpy(), color=colour, lw=1.1, alpha=0.95, zorder=3)
+    return reach_count(sub, cap)
+
+
+def _summary_curve(
+    ax: plt.Axes, sub: pd.DataFrame, colour, label: str, window: int | None, cap: float | None
+) -> None:
+    """One curve, smoothed: the mean over seeds with its 95 % interval and faint seeds if
+    every seed or none reaches the cap; each seed's own line if the seeds split."""
+    summary, per_seed = curve_stats(sub, [], moving_average=window)
+    k, n = reach_count(sub, cap)
+    split = 0 < k < n
+    text = reach_text(k, n, cap)
+    if split:
+        first = True
+        for _, s in per_seed.groupby("seed"):
+            ax.plot(
+                s["episode"],
+                s["value"],
+                color=colour,
+                lw=1.1,
+                label=f"{label}: {text}, each seed" if first else None,
+            )
+            first = False
+        return
+    for _, s in per_seed.groupby("seed"):
+        ax.plot(s["episode"], s["value"], color=colour, alpha=0.18, lw=0.6)
+    ax.fill_between(
+        summary["episode"], summary["ci_lo"], summary["ci_hi"], color=colour, alpha=0.25, lw=0
+    )
+    ax.plot(
+        summary["episode"],
+        summary["mean"],
+        color=colour,
+        lw=1.6,
+        label=f"{label}: {text}, mean and 95 % CI",
+    )
+
+
+def _finish(ax: plt.Axes, cap: float | None) -> None:
+    if cap is not None:
+        ax.axhline(cap, color="0.3", ls="--", lw=0.8, zorder=2)
+        ax.set_ylim(-0.04 * cap, 1.1 * cap)
+    ax.set_xlim(left=0)
+
+
+def _raw_legend(fig: plt.Figure, colour, window: int) -> None:
+    handles = [
+        plt.Line2D([], [], color=colour, alpha=0.35, lw=0.8),
+        plt.Line2D([], [], color=colour, lw=1.2),
+    ]
+    fig.legend(
+        handles,
+        ["median over seeds, per episode", f"each seed, {window}-episode moving average"],
+        loc="lower center",
+        ncol=2,
+        frameon=False,
+        fontsize=8,
+    )
+
+
 def rewards_vs_episodes(
     table: pd.DataFrame,
     hue: str = "alpha",
@@ -173,71 +343,106 @@ def rewards_vs_episodes(
     moving_average: int | None = None,
     hue_name: str | None = None,
     cap: int | None = None,
-    ax: plt.Axes | None = None,
+    window: int = AUTHORS_MOVING_AVERAGE,
 ) -> tuple[plt.Figure, pd.DataFrame, pd.DataFrame]:
-    """Rewards vs episodes, one colour per ``hue`` value: mean, 95 % interval, faint seeds.
+    """Rewards vs episodes, one colour per ``hue`` value; identical runs drawn once.
+
+    Levels of ``hue`` whose runs are identical (:func:`identical_levels`) are one curve,
+    labelled so (``α 0.65 = 0.7 = 0.8, identical runs``). Every curve states how many of
+    its seeds reach the cap.
+
+    * As run (``moving_average`` None): small multiples, one panel per curve, each with
+      the per-episode median over seeds in a light line and each seed's ``window``-episode
+      moving average on top.
+    * Smoothed (``moving_average``, the authors' figure): the curves overlaid, each as the
+      mean over seeds with a 95 % bootstrap interval -- or, where some seeds reach the cap
+      and others do not, as each seed's line (a mean would match no seed).
 
     Args:
         table: a tidy sweep table (``episode``, ``seed``, ``return`` and ``hue``).
         hue: the config column that tells the curves apart (``alpha`` in the paper).
         title: the paper's caption.
         moving_average: smooth each seed with the authors' trailing window first.
-        hue_name: legend title (default: ``hue``, with Greek for alpha/gamma).
-        cap: draw the episode cap (the maximum reward) as a dashed line.
-        ax: draw into this axes (default: a new figure).
+        hue_name: name of ``hue`` in labels (default: Greek for alpha/gamma).
+        cap: the episode cap (the maximum reward), drawn dashed (default: the table's
+            ``max_iterations``).
+        window: the as-run panels' moving average.
 
     Returns:
-        ``(figure, summary, per_seed)`` -- the summary and per-seed data drawn.
+        ``(figure, summary, per_seed)`` -- the summary (every level, identical or not) and
+        per-seed data drawn.
     """
     setup()
     summary, per_seed = curve_stats(table, [hue], moving_average=moving_average)
-    if ax is None:
-        fig, ax = plt.subplots(figsize=(6.4, 4.0))
-    else:
-        fig = ax.figure
-    levels = list(dict.fromkeys(table[hue].tolist()))
-    palette = dict(zip(levels, sns.color_palette("deep", len(levels)), strict=True))
-    for level in levels:
-        colour = palette[level]
-        for _, s in per_seed[per_seed[hue] == level].groupby("seed"):
-            ax.plot(s["episode"], s["value"], color=colour, alpha=0.18, lw=0.6)
-        c = summary[summary[hue] == level]
-        ax.fill_between(c["episode"], c["ci_lo"], c["ci_hi"], color=colour, alpha=0.25, lw=0)
-        n = int(c["n_seeds"].max()) if len(c) else 0
-        ax.plot(c["episode"], c["mean"], color=colour, lw=1.6, label=f"{_hue_label(level)} (n={n})")
-    if cap is not None:
-        ax.axhline(cap, color="0.3", ls="--", lw=0.8)
-    names = {"alpha": "α", "gamma": "γ"}
-    ax.legend(title=hue_name or names.get(hue, hue), frameon=True, fontsize=8)
+    cap = _cap_of(table, cap)
+    groups = identical_levels(table, hue)
+    palette = sns.color_palette("deep", len(groups))
+    labels = [curve_label(g, hue, hue_name) for g in groups]
+    if moving_average is None:
+        fig, axes = plt.subplots(
+            1, len(groups), figsize=(3.6 * len(groups) + 0.6, 3.4), squeeze=False, sharey=True
+        )
+        for ax, group, colour, label in zip(axes[0], groups, palette, labels, strict=True):
+            k, n = _raw_panel(ax, table[table[hue] == group[0]], colour, window, cap)
+            _finish(ax, cap)
+            ax.set_title(f"{label}\n{reach_text(k, n, cap)}", fontsize=9)
+            ax.set_xlabel("Episodes")
+        axes[0][0].set_ylabel("Rewards")
+        fig.suptitle(title)
+        _raw_legend(fig, "0.3", window)
+        fig.tight_layout(rect=(0, 0.07, 1, 1))
+        return fig, summary, per_seed
+    fig, ax = plt.subplots(figsize=(6.8, 4.4))
+    for group, colour, label in zip(groups, palette, labels, strict=True):
+        _summary_curve(ax, table[table[hue] == group[0]], colour, label, moving_average, cap)
+    _finish(ax, cap)
+    ax.legend(frameon=True, fontsize=7.5, loc="upper center", bbox_to_anchor=(0.5, -0.14), ncol=1)
     ax.set_title(title)
     ax.set_xlabel("Episodes")
-    ax.set_ylabel(
-        "Rewards" + (f" ({moving_average}-episode moving average)" if moving_average else "")
-    )
-    ax.set_xlim(left=0)
+    ax.set_ylabel(f"Rewards ({moving_average}-episode moving average)")
+    fig.tight_layout()
     return fig, summary, per_seed
+
+
+def show_tick_labels_of_every_column(axes: np.ndarray) -> None:
+    """With a shared x axis, each column's lowest visible panel gets the tick labels and
+    the label (matplotlib draws them only on the bottom row, which may be hidden)."""
+    nrow, ncol = axes.shape
+    for j in range(ncol):
+        visible = [i for i in range(nrow) if axes[i][j].get_visible()]
+        if not visible:
+            continue
+        lowest = axes[visible[-1]][j]
+        lowest.xaxis.set_tick_params(labelbottom=True)
+        if not lowest.get_xlabel():
+            lowest.set_xlabel(axes[nrow - 1][0].get_xlabel() or axes[visible[-1]][0].get_xlabel())
 
 
 def rewards_grid(
     table: pd.DataFrame,
     row: str,
     col: str,
-    hue: str | None = None,
     title: str = "Rewards vs Episodes",
     moving_average: int | None = None,
+    cap: int | None = None,
+    window: int = AUTHORS_MOVING_AVERAGE,
 ) -> tuple[plt.Figure, pd.DataFrame, pd.DataFrame]:
-    """Small multiples of :func:`rewards_vs_episodes`, one panel per (row, col) value."""
+    """Small multiples, one panel per (row, col) value, each panel one curve drawn as
+    :func:`rewards_vs_episodes` draws it (as run: per-episode median and each seed's
+    moving average; smoothed: mean and interval, or each seed where seeds split), with
+    ``k of n seeds reach <cap>`` in every panel."""
     setup()
     rows = list(dict.fromkeys(table[row]))
     cols = list(dict.fromkeys(table[col]))
     fig, axes = plt.subplots(
         len(rows),
         len(cols),
-        figsize=(3.2 * len(cols), 2.6 * len(rows)),
+        figsize=(3.2 * len(cols), 2.6 * len(rows) + 0.5),
         squeeze=False,
         sharex=True,
-        sharey="row",
+        sharey=True,
     )
+    palette = sns.color_palette("deep", len(rows))
     summaries, seeds = [], []
     for i, r in enumerate(rows):
         for j, c in enumerate(cols):
@@ -246,25 +451,32 @@ def rewards_grid(
             if sub.empty:
                 ax.set_visible(False)
                 continue
-            h = hue or "seed_group"
-            if hue is None:
-                sub = sub.assign(seed_group="mean")
-            _, s, p = rewards_vs_episodes(
-                sub, hue=h, title="", moving_average=moving_average, ax=ax
-            )
-            s.insert(0, col, c)
-            s.insert(0, row, r)
-            p.insert(0, col, c)
-            p.insert(0, row, r)
+            top = _cap_of(sub, cap)
+            if moving_average is None:
+                k, n = _raw_panel(ax, sub, palette[i], window, top)
+            else:
+                _summary_curve(ax, sub, palette[i], "", moving_average, top)
+                k, n = reach_count(sub, top)
+            _finish(ax, top)
+            s, p = curve_stats(sub, [], moving_average=moving_average)
+            for frame in (s, p):
+                frame.insert(0, col, c)
+                frame.insert(0, row, r)
             summaries.append(s)
             seeds.append(p)
-            ax.set_title(f"{c}", fontsize=8)
+            drawn = ""
+            if moving_average is not None:
+                drawn = "; each seed" if 0 < k < n else "; mean, 95 % CI"
+            ax.set_title(f"{display_label(c)}\n{reach_text(k, n, top)}{drawn}", fontsize=8)
             ax.set_xlabel("Episodes" if i == len(rows) - 1 else "")
             ax.set_ylabel(f"{r}\nRewards" if j == 0 else "", fontsize=8)
-            if hue is None and ax.get_legend() is not None:
-                ax.get_legend().remove()
-    fig.suptitle(title)
-    fig.tight_layout()
+    show_tick_labels_of_every_column(axes)
+    fig.suptitle(title + (f" ({moving_average}-episode moving average)" if moving_average else ""))
+    if moving_average is None:
+        _raw_legend(fig, "0.3", window)
+        fig.tight_layout(rect=(0, 0.04, 1, 1))
+    else:
+        fig.tight_layout()
     return fig, pd.concat(summaries, ignore_index=True), pd.concat(seeds, ignore_index=True)
 
 

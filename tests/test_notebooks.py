@@ -172,7 +172,15 @@ def test_notebook_executes_and_writes_its_outputs(name, results):
         assert sorted(table["alpha"].unique()) == [0.65, 0.7, 0.8]
         assert (table["length"] <= 100).all() and (table["max_iterations"] == 100).all()
         fig4 = pd.read_csv(results / "figures/fig4_qlearning.csv")
-        assert list(fig4.columns) == ["alpha", "episode", "mean", "ci_lo", "ci_hi", "n_seeds"]
+        assert list(fig4.columns) == [
+            "alpha",
+            "episode",
+            "mean",
+            "ci_lo",
+            "ci_hi",
+            "n_seeds",
+            "median",
+        ]
         merged = fig4.merge(table, on=["alpha", "episode"])
         assert (merged["mean"] == merged["return"]).all()  # one seed: the mean is the run
     if name == "04_controllers":
