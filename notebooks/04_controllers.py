@@ -82,7 +82,7 @@ summary
 
 # %%
 limit = env.true_pitch_limit(scenario)
-fig, data = figures.pitch_response(rollouts, limit=limit, title=settings.FIG8_DQN.caption)
+fig, data = figures.pitch_response(rollouts, limit=limit, paper_caption=settings.FIG8_DQN.caption)
 figures.show(fig, stem, summary, data)
 fig, data = figures.pitch_response(rollouts, limit=limit, max_time=0.5)
 figures.show(fig, stem + "_first_half_second", None, data)

@@ -18,6 +18,8 @@ in a notebook. Intervals are :func:`replication.analysis.stats.bootstrap`'s. Tit
   :func:`rewards_grid` -- the same per (learner, scenario) panel;
 * Fig. 5 :func:`dqn_architecture` -- read from an actual :class:`~replication.agents.QNetwork`;
 * Fig. 8 :func:`pitch_response` -- pitch against time of every controller and learner.
+
+Degrees carry their sign (:func:`pitch_limit_text`, :func:`display_label`).
 """
 
 from __future__ import annotations
@@ -525,6 +527,16 @@ def _canvas(width: float, height: float):
     return fig, ax
 
 
+def pitch_limit_text(sc: scenarios.Scenario, sign: bool = True) -> str:
+    """The pitch limit with its degree sign: ``±5°``; with the authors' quaternion-y
+    reading, its "degrees" and the true pitch they stand for (``±4.87° quat-y (9.75° true)``)."""
+    pm = "±" if sign else ""
+    if sc.pitch_reading == "true":
+        return f"{pm}{sc.pitch_limit:.3g}°" + ("" if sign else " (true pitch)")
+    true = env_mod.true_pitch_limit(sc)
+    return f"{pm}{sc.pitch_limit:.3g}° quat-y ({true:.3g}° true)"
+
+
 def model_block_diagram(scenario=None) -> tuple[plt.Figure, pd.DataFrame]:
     """Fig. 1, "Simple Block Diagram of the Model": chassis, wheels, drive, IMU, controller.
 
@@ -539,13 +551,14 @@ def model_block_diagram(scenario=None) -> tuple[plt.Figure, pd.DataFrame]:
     fig, ax = _canvas(7.6, 3.6)
     hx, hy, hz = model.CHASSIS_HALF_SIZE
     hold = f"new command every {sc.command_hold:g} s" if sc.command_hold else "command at once"
+    limit = pitch_limit_text(sc).replace(" (", "\n(")  # the true-pitch equivalent below
     labels = {
         "controller": "Controller\nQ-learning, DQN,\nPID, fuzzy, LQR",
         "drive": f"Differential drive\nvelocity servos\n|τ| ≤ {sc.torque_limit:g} N·m, {hold}",
         "wheels": f"Two wheels\nr {model.WHEEL_RADIUS * 1000:.1f} mm\n{model.WHEEL_MASS * 1000:.1f} g each",
         "chassis": f"Chassis (box)\n{2 * hx * 1000:.0f} × {2 * hy * 1000:.0f} × {2 * hz * 1000:.0f} mm\n"
         f"{model.CHASSIS_MASS * 1000:.0f} g, CoM x {sc.com_x * 1000:+.1f} mm",
-        "imu": f"IMU on the chassis\nreading: {sc.pitch_reading}\nlimit ±{sc.pitch_limit:.3g}",
+        "imu": f"IMU on the chassis\nreading: {sc.pitch_reading}\nlimit {limit}",
     }
     pos = {
         "controller": (0.12, 0.5),
@@ -639,7 +652,7 @@ def controller_block_diagram(scenario=None) -> tuple[plt.Figure, pd.DataFrame]:
     ax.text(
         0.5,
         0.97,
-        f"the episode ends when |reading| ≥ {sc.pitch_limit:.3g} ({sc.pitch_reading} pitch)",
+        f"the episode ends when |reading| ≥ {pitch_limit_text(sc, sign=False)}",
         ha="center",
         va="top",
         fontsize=8,
@@ -762,6 +775,10 @@ def network_layers(net_or_config) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
+#: Where Fig. 5 draws its neurons (axes fraction): the captions sit below, clear of them.
+NODES_CENTRE, NODES_HALF_HEIGHT = 0.57, 0.37
+
+
 def dqn_architecture(
     configs: Mapping[str, object], actions: Sequence[float] | None = None
 ) -> tuple[plt.Figure, pd.DataFrame]:
@@ -787,11 +804,8 @@ def dqn_architecture(
         biggest = max(widths)
         coords = []
         for x, n in zip(xs, widths, strict=True):
-            ys = np.linspace(
-                0.5 - 0.42 * (n - 1) / max(biggest - 1, 1),
-                0.5 + 0.42 * (n - 1) / max(biggest - 1, 1),
-                n,
-            )
+            half = NODES_HALF_HEIGHT * (n - 1) / max(biggest - 1, 1)
+            ys = np.linspace(NODES_CENTRE - half, NODES_CENTRE + half, n)
             coords.append((x, ys))
         for (x0, y0), (x1, y1) in zip(coords[:-1], coords[1:], strict=True):
             for a in y0:
@@ -821,19 +835,29 @@ def dqn_architecture(
 # ======================================================================================
 # Fig. 8: pitch responses
 # ======================================================================================
+def controllers_title(names: Sequence[str], max_time: float | None = None) -> str:
+    """``Pitch against time: PID, fuzzy P and LQR`` -- every controller drawn, by name."""
+    names = list(names)
+    listed = ", ".join(names[:-1]) + (" and " if len(names) > 1 else "") + names[-1]
+    crop = f", the first {max_time:g} s" if max_time is not None else ""
+    return f"Pitch against time{crop}: {listed}"
+
+
 def pitch_response(
     rollouts: pd.DataFrame,
     limit: float | None = None,
-    title: str = "Performance curve for PID, Fuzzy logic and LQR",
+    title: str | None = None,
     max_time: float | None = None,
+    paper_caption: str | None = None,
 ) -> tuple[plt.Figure, pd.DataFrame]:
     """Fig. 8: true pitch against simulated time, one panel per controller, seeds faint.
 
     Args:
         rollouts: stacked rollout tables with ``controller`` and ``seed`` columns.
         limit: the pitch limit, drawn dashed (true-pitch degrees).
-        title: the paper's caption.
+        title: default: names every controller drawn (:func:`controllers_title`).
         max_time: crop the time axis (s).
+        paper_caption: the paper's caption, quoted under the title.
 
     Returns:
         ``(figure, data)``: the plotted columns (controller, seed, time_s, pitch_true_deg).
@@ -868,9 +892,13 @@ def pitch_response(
         if k // ncol == nrow - 1:
             ax.set_xlabel("Time (s)")
         if k % ncol == 0:
-            ax.set_ylabel("Pitch (deg)")
+            ax.set_ylabel("Pitch (°)")
     for k in range(len(names), nrow * ncol):
         axes[k // ncol][k % ncol].set_visible(False)
+    show_tick_labels_of_every_column(axes)
+    title = title or controllers_title(names, max_time)
+    if paper_caption:
+        title += f"\n(the paper's Fig. 8: \u201c{paper_caption}\u201d)"
     fig.suptitle(title)
     fig.tight_layout()
     return fig, data.reset_index(drop=True)

@@ -1,14 +1,19 @@
 """The figures say what the data say: the count of seeds reaching the cap, identical runs
-named as such, split seeds drawn one by one, tick labels on every column."""
+named as such, split seeds drawn one by one, tick labels on every column, no caption over a
+node, and a degree sign on every pitch limit."""
 
 from __future__ import annotations
+
+import re
 
 import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
+import pytest
 from matplotlib.collections import PolyCollection
 
-from replication import figures
+from replication import figures, scenarios
+from replication.agents import DQNConfig
 
 CAP = 200
 
@@ -164,6 +169,31 @@ def _columns_have_tick_labels(fig: plt.Figure, axes: np.ndarray) -> None:
         assert shown[-1].get_xlabel(), f"column {j} has no x label"
 
 
+def test_fig8_every_column_has_tick_labels_and_the_title_names_every_controller():
+    names = ["PID", "fuzzy P", "LQR (authors)", "LQR (model)", "DQN 40x40"]
+    t = np.arange(50) * 0.01
+    rollouts = pd.concat(
+        pd.DataFrame(
+            {
+                "controller": n,
+                "seed": s,
+                "time_s": t,
+                "pitch_true_deg": np.sin(t * (k + 1)),
+                "reward": 1,
+            }
+        )
+        for k, n in enumerate(names)
+        for s in range(2)
+    )
+    fig, _ = figures.pitch_response(rollouts, limit=5.0, paper_caption="Performance curve")
+    grid = np.array(fig.axes).reshape(2, 3)
+    _columns_have_tick_labels(fig, grid)
+    title = fig._suptitle.get_text()
+    assert all(n in title for n in names)
+    assert "Performance curve" in title
+    plt.close(fig)
+
+
 def test_rewards_grid_every_column_has_tick_labels_when_a_panel_is_empty():
     a = _table(alphas=(0.7,), n_seeds=2, episodes=30).assign(learner="Q", variant="v1")
     b = a.assign(variant="v2")
@@ -173,3 +203,50 @@ def test_rewards_grid_every_column_has_tick_labels_when_a_panel_is_empty():
     assert not grid[1][1].get_visible()
     _columns_have_tick_labels(fig, grid)
     plt.close(fig)
+
+
+# --- Fig. 5: captions clear of the neurons --------------------------------------------------
+def test_fig5_captions_overlap_no_node():
+    fig, _ = figures.dqn_architecture(
+        {"run 1": DQNConfig(hidden=(20, 20)), "run 2": DQNConfig(hidden=(40, 40))}
+    )
+    fig.canvas.draw()
+    renderer = fig.canvas.get_renderer()
+    for ax in fig.axes:
+        nodes = [p.get_window_extent(renderer) for p in ax.patches]
+        captions = [t for t in ax.texts if "\n" in t.get_text()]  # the layer captions
+        assert len(captions) == 4
+        for text in captions:
+            box = text.get_window_extent(renderer)
+            hit = [n for n in nodes if box.overlaps(n)]
+            assert not hit, f"{text.get_text()!r} overlaps a node"
+    plt.close(fig)
+
+
+# --- degrees --------------------------------------------------------------------------------
+#: A "±" or a limit followed by a number with no degree sign after it.
+BARE = re.compile(r"(±|≥)\s*\d+(\.\d+)?(?![\d.°])")
+
+
+@pytest.mark.parametrize("scenario", ["paper", "gazebo"])
+def test_block_diagrams_give_limits_in_degrees(scenario):
+    for draw in (figures.model_block_diagram, figures.controller_block_diagram):
+        fig, _ = draw(scenario)
+        texts = _texts(fig)
+        bare = [t for t in texts if BARE.search(t)]
+        assert not bare, bare
+        plt.close(fig)
+    sc = scenarios.get(scenario)
+    assert figures.pitch_limit_text(sc).startswith(f"±{sc.pitch_limit:.3g}°")
+
+
+def test_degree_check_catches_a_bare_limit():
+    assert BARE.search("limit ±5")
+    assert BARE.search("|reading| ≥ 4.87 (quat_y)")
+    assert not BARE.search("limit ±5°")
+
+
+def test_labels_spell_degrees_with_the_sign():
+    assert figures.display_label("true pitch, 5 deg") == "true pitch, 5°"
+    assert figures.display_label("1 deg initial tilt") == "1° initial tilt"
+    assert figures.display_label("10 N m") == "10 N m"
