@@ -382,7 +382,11 @@ def rewards_vs_episodes(
     labels = [curve_label(g, hue, hue_name) for g in groups]
     if moving_average is None:
         fig, axes = plt.subplots(
-            1, len(groups), figsize=(3.6 * len(groups) + 0.6, 3.4), squeeze=False, sharey=True
+            1,
+            len(groups),
+            figsize=(max(5.6, 3.6 * len(groups) + 0.6), 3.4),
+            squeeze=False,
+            sharey=True,
         )
         for ax, group, colour, label in zip(axes[0], groups, palette, labels, strict=True):
             k, n = _raw_panel(ax, table[table[hue] == group[0]], colour, window, cap)
@@ -777,6 +781,8 @@ def network_layers(net_or_config) -> pd.DataFrame:
 
 #: Where Fig. 5 draws its neurons (axes fraction): the captions sit below, clear of them.
 NODES_CENTRE, NODES_HALF_HEIGHT = 0.57, 0.37
+#: The least distance between neurons of a narrow layer (axes fraction).
+NODES_MIN_STEP = 0.06
 
 
 def dqn_architecture(
@@ -804,7 +810,10 @@ def dqn_architecture(
         biggest = max(widths)
         coords = []
         for x, n in zip(xs, widths, strict=True):
-            half = NODES_HALF_HEIGHT * (n - 1) / max(biggest - 1, 1)
+            # The widest layer fills the height; a narrow one (the 10 outputs, each
+            # labelled) is spread to at least NODES_MIN_STEP between neurons.
+            step = max(2 * NODES_HALF_HEIGHT / max(biggest - 1, 1), NODES_MIN_STEP)
+            half = min(NODES_HALF_HEIGHT, step * (n - 1) / 2)
             ys = np.linspace(NODES_CENTRE - half, NODES_CENTRE + half, n)
             coords.append((x, ys))
         for (x0, y0), (x1, y1) in zip(coords[:-1], coords[1:], strict=True):

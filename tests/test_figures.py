@@ -220,6 +220,10 @@ def test_fig5_captions_overlap_no_node():
             box = text.get_window_extent(renderer)
             hit = [n for n in nodes if box.overlaps(n)]
             assert not hit, f"{text.get_text()!r} overlaps a node"
+        actions = [t.get_window_extent(renderer) for t in ax.texts if "\n" not in t.get_text()]
+        assert len(actions) == 10  # the output labels, one per action
+        for a, b in zip(actions[:-1], actions[1:], strict=True):
+            assert not a.overlaps(b), "output labels overlap"
     plt.close(fig)
 
 
