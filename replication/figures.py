@@ -12,8 +12,9 @@ in a notebook. Intervals are :func:`replication.analysis.stats.bootstrap`'s. Tit
 * Figs. 4, 6, 7 :func:`rewards_vs_episodes` -- as run, small multiples (one panel per
   alpha) of the per-episode median over seeds and each seed's 100-episode moving average;
   with the authors' moving average, the curves overlaid as the mean over seeds with a 95 %
-  bootstrap interval, or each seed's line where some seeds reach the cap and others do
-  not. Every curve says how many of its seeds reach the cap ("2 of 5 seeds reach 2000"),
+  bootstrap interval, or each seed's line where the seeds split into groups
+  (:func:`seeds_split`: some reach the cap and others never do, or their last 100
+  episodes lie far apart). Every curve says how many of its seeds reach the cap ("2 of 5 seeds reach 2000"),
   and alphas whose runs are identical are one curve, labelled so;
   :func:`rewards_grid` -- the same per (learner, scenario) panel;
 * Fig. 5 :func:`dqn_architecture` -- read from an actual :class:`~replication.agents.QNetwork`;
@@ -222,6 +223,29 @@ def reach_count(table: pd.DataFrame, cap: float | None = None) -> tuple[int, int
     return int(r["reached"].sum()), len(r)
 
 
+#: Seeds whose last-100-episode means are further apart than this share of the cap are
+#: drawn one by one (a mean between two groups would match no seed).
+SPLIT_GAP = 0.25
+
+
+def seeds_split(
+    table: pd.DataFrame, cap: float | None = None, window: int = AUTHORS_MOVING_AVERAGE
+) -> bool:
+    """Do one curve's seeds fall into groups a mean would misrepresent?
+
+    True if some seeds reach the cap and others never do (:func:`reach_count`), or if the
+    seeds' mean rewards over their last ``window`` episodes
+    (:func:`~replication.analysis.measures.mean_return_last`), sorted, have a gap wider
+    than :data:`SPLIT_GAP` of the cap (of the largest reward if the cap is unknown).
+    """
+    k, n = reach_count(table, cap)
+    if 0 < k < n:
+        return True
+    last = np.sort([measures.mean_return_last(run, window)[0] for _, run in table.groupby("seed")])
+    top = _cap_of(table, cap) or float(table["return"].max())
+    return len(last) > 1 and bool(np.diff(last).max() > SPLIT_GAP * top)
+
+
 def reach_text(k: int, n: int, cap: float | None) -> str:
     """``k of n seeds reach <cap>`` (``reach the cap`` if the cap is unknown)."""
     top = f"{cap:g}" if cap is not None else "the cap"
@@ -284,11 +308,11 @@ def _raw_panel(
 def _summary_curve(
     ax: plt.Axes, sub: pd.DataFrame, colour, label: str, window: int | None, cap: float | None
 ) -> None:
-    """One curve, smoothed: the mean over seeds with its 95 % interval and faint seeds if
-    every seed or none reaches the cap; each seed's own line if the seeds split."""
+    """One curve, smoothed: each seed's own line if the seeds split (:func:`seeds_split`),
+    else the mean over seeds with its 95 % interval and the seeds faint."""
     summary, per_seed = curve_stats(sub, [], moving_average=window)
     k, n = reach_count(sub, cap)
-    split = 0 < k < n
+    split = seeds_split(sub, cap)
     text = reach_text(k, n, cap)
     if split:
         first = True
@@ -357,8 +381,8 @@ def rewards_vs_episodes(
       the per-episode median over seeds in a light line and each seed's ``window``-episode
       moving average on top.
     * Smoothed (``moving_average``, the authors' figure): the curves overlaid, each as the
-      mean over seeds with a 95 % bootstrap interval -- or, where some seeds reach the cap
-      and others do not, as each seed's line (a mean would match no seed).
+      mean over seeds with a 95 % bootstrap interval -- or, where the seeds split into
+      groups (:func:`seeds_split`), as each seed's line (a mean would match no seed).
 
     Args:
         table: a tidy sweep table (``episode``, ``seed``, ``return`` and ``hue``).
@@ -463,6 +487,7 @@ def rewards_grid(
             else:
                 _summary_curve(ax, sub, palette[i], "", moving_average, top)
                 k, n = reach_count(sub, top)
+                split = seeds_split(sub, top)
             _finish(ax, top)
             s, p = curve_stats(sub, [], moving_average=moving_average)
             for frame in (s, p):
@@ -472,7 +497,7 @@ def rewards_grid(
             seeds.append(p)
             drawn = ""
             if moving_average is not None:
-                drawn = "; each seed" if 0 < k < n else "; mean, 95 % CI"
+                drawn = "; each seed" if split else "; mean, 95 % CI"
             ax.set_title(f"{display_label(c)}\n{reach_text(k, n, top)}{drawn}", fontsize=8)
             ax.set_xlabel("Episodes" if i == len(rows) - 1 else "")
             ax.set_ylabel(f"{r}\nRewards" if j == 0 else "", fontsize=8)

@@ -145,6 +145,25 @@ def test_seeds_that_agree_get_a_mean_band():
     plt.close(fig)
 
 
+def test_seeds_apart_are_drawn_one_by_one_even_if_all_reach_the_cap_once():
+    # Every seed's first episode is full; seed 0 stays near the cap, the others fall to 10.
+    rows = []
+    for s in range(3):
+        for e in range(1, 121):
+            full = e == 1 or (s == 0 and e % 10)
+            ret = CAP if full else 10
+            rows.append({"seed": s, "episode": e, "return": ret, "truncated": bool(full)})
+    table = pd.DataFrame(rows).assign(alpha=0.7, max_iterations=CAP)
+    assert figures.reach_count(table) == (3, 3)
+    assert figures.seeds_split(table)
+    assert not figures.seeds_split(table[table["seed"] > 0])  # the two low seeds agree
+    fig, *_ = figures.rewards_vs_episodes(table, moving_average=10, cap=CAP)
+    ax = fig.axes[0]
+    assert not [c for c in ax.collections if isinstance(c, PolyCollection)]
+    assert "3 of 3 seeds reach 200, each seed" in _legend_texts(fig)[0]
+    plt.close(fig)
+
+
 def test_raw_panels_draw_the_median_and_each_seeds_moving_average():
     table = _table(alphas=(0.7,), learners=(0, 1, 2), episodes=60)
     fig, *_ = figures.rewards_vs_episodes(table, cap=CAP, window=10)
