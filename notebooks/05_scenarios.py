@@ -63,7 +63,7 @@ files.write_table(summary, paths.data() / "05_scenarios_summary.csv")
 summary
 
 # %% [markdown]
-# ## Rewards vs episodes, per learner (rows) and variant (columns): the registered scenarios, then each ablation
+# ## Rewards vs episodes, per learner (rows) and variant (columns; more than six variants are rows instead): the registered scenarios, then each ablation
 
 # %%
 groups = {"fig_scenarios": [v for v in dict.fromkeys(table["variant"]) if v in scenarios.names()]}

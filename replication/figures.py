@@ -456,12 +456,16 @@ def rewards_grid(
     moving_average: int | None = None,
     cap: int | None = None,
     window: int = AUTHORS_MOVING_AVERAGE,
+    max_columns: int = 6,
 ) -> tuple[plt.Figure, pd.DataFrame, pd.DataFrame]:
     """Small multiples, one panel per (row, col) value, each panel one curve drawn as
     :func:`rewards_vs_episodes` draws it (as run: per-episode median and each seed's
     moving average; smoothed: mean and interval, or each seed where seeds split), with
-    ``k of n seeds reach <cap>`` in every panel."""
+    ``k of n seeds reach <cap>`` in every panel. More than ``max_columns`` values of
+    ``col`` and fewer of ``row``: the two are swapped, so the grid grows down, not wide."""
     setup()
+    if table[col].nunique() > max_columns and table[row].nunique() < table[col].nunique():
+        row, col = col, row
     rows = list(dict.fromkeys(table[row]))
     cols = list(dict.fromkeys(table[col]))
     fig, axes = plt.subplots(

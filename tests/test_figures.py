@@ -224,6 +224,23 @@ def test_rewards_grid_every_column_has_tick_labels_when_a_panel_is_empty():
     plt.close(fig)
 
 
+def test_rewards_grid_with_many_columns_grows_down_not_wide():
+    base = _table(alphas=(0.7,), n_seeds=2, episodes=20)
+    parts = [base.assign(learner=f"L{i}", variant=f"v{j}") for i in range(2) for j in range(9)]
+    fig, summary, _ = figures.rewards_grid(pd.concat(parts), row="learner", col="variant")
+    panels = [ax for ax in fig.axes if ax.get_subplotspec() is not None]
+    shape = panels[0].get_subplotspec().get_gridspec().get_geometry()
+    assert shape == (9, 2)  # 9 variants as rows, 2 learners as columns
+    assert panels[1].get_title().startswith("L1")  # a column is a learner
+    assert len(summary.groupby(["variant", "learner"])) == 18
+    plt.close(fig)
+    few = pd.concat(parts[:3])  # 3 columns: as asked
+    fig, *_ = figures.rewards_grid(few, row="learner", col="variant")
+    grid = [ax for ax in fig.axes if ax.get_subplotspec() is not None]
+    assert grid[0].get_subplotspec().get_gridspec().get_geometry() == (1, 3)
+    plt.close(fig)
+
+
 # --- Fig. 5: captions clear of the neurons --------------------------------------------------
 def test_fig5_captions_overlap_no_node():
     fig, _ = figures.dqn_architecture(
