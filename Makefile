@@ -20,7 +20,7 @@ $(STAMP): environment.lock
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -r environment.lock
-	$(PY) -c "import site, pathlib; pathlib.Path(site.getsitepackages()[0], 'replication-dev.pth').write_text('$(CURDIR)\n')"
+	$(PY) -m pip install --quiet --no-deps -e .
 	$(PY) -m ipykernel install --sys-prefix --name replication --display-name "replication (.venv)" >/dev/null
 	touch $@
 
