@@ -7,8 +7,17 @@ iteration of the scenario::
     import gymnasium
     import replication  # registers the id
 
-    env = gymnasium.make("replication/BalanceRobot-v0", scenario="learnable", control_period=10)
+    env = gymnasium.make("replication/BalanceRobot-v0")  # scenario "learnable"
+    env = gymnasium.make("replication/BalanceRobot-v0", pitch_rate=True, normalize=True)
     obs, info = env.reset(seed=0)
+
+* Scenario (``scenario=``, default ``"learnable"``): any registered scenario, with any of
+  its fields overridden by keyword (``control_period=10``). The default is the one in
+  which something can be learned: ``learnable`` is ``paper`` without the diff-drive
+  plugin's 10 Hz command hold, and the paper's learners and SB3 PPO
+  (``examples/ppo_balance.py``) reach full-length episodes in it. In ``paper`` itself
+  (every command held for 0.1 s while the robot falls out of +-5 deg within about 10
+  iterations) nothing learns; pass ``scenario="paper"`` to see that.
 
 * Actions (``actions=``): ``"discrete"`` (default), ``Discrete(10)`` indexing the paper's
   ten wheel velocities :data:`PAPER_ACTIONS` (m/s); ``"continuous"``, ``Box(-200, 200,
@@ -17,8 +26,16 @@ iteration of the scenario::
   action space (index -1 or 10, 2.7, a bool, a string, a value beyond the box, a shape
   other than ``(1,)``) raises :class:`~replication.validation.ActionError`.
 * Observation: ``Box`` float32 of ``[pitch reading]`` (the paper's and the notebook's one
-  input), or ``[pitch reading, pitch rate (deg/s)]`` with ``pitch_rate=True`` (the rate is
-  clipped to +-:data:`PITCH_RATE_BOUND`, which no trajectory comes near).
+  input), or ``[pitch reading, pitch rate (deg/s)]`` with ``pitch_rate=True``. The bounds
+  are the values an episode can reach, not merely what the quantities could be: the
+  pitch rate is bounded by +-:data:`PITCH_RATE_BOUND` deg/s, and the pitch reading by
+  the limit plus what that rate can add in one iteration (the last, terminal reading of
+  an episode lies beyond the limit), at most the reading's range (90 deg true pitch,
+  180/3.14 quaternion-y). Observations are clipped into the box; with 1 ms iterations
+  (every registered scenario) nothing reaches its bound, so nothing is clipped.
+  ``normalize=True`` divides each component by its bound: observations in [-1, 1], the
+  space ``Box(-1, 1)`` (the pitch rate in deg/s is otherwise hundreds of times larger
+  than the pitch, which off-the-shelf value learners such as SB3's DQN do not undo).
 * Reward 1 for every iteration inside the limit; the iteration that leaves it is
   ``terminated`` with reward 0; ``truncated`` after ``max_iterations``.
 * Seeding: ``reset(seed=s)`` reseeds the task's ``random`` (the initial tilt), so the
@@ -39,6 +56,7 @@ from gymnasium import spaces
 from replication import env as env_lib
 from replication.env import PAPER_ACTIONS
 from replication.scenarios import Scenario
+from replication.scenarios import get as get_scenario
 from replication.validation import (
     RENDER_HEIGHT,
     RENDER_WIDTH,
@@ -51,18 +69,48 @@ from replication.validation import (
 
 #: The paper's action set: wheel velocities in m/s (Section IV, "10 actions").
 ACTION_KINDS = ("discrete", "continuous", "normalized")
-#: Observation bound on the pitch rate, deg/s (random +-200 m/s commands reach ~1100).
-PITCH_RATE_BOUND = 1e5
+#: Observation bound on the pitch rate, deg/s. Random and bang-bang +-200 m/s commands
+#: reach about 1100-1450 deg/s with the registered scenarios' 1 ms iterations
+#: (``tests/test_gym.py`` checks they stay inside it); iterations of 10 physics steps or
+#: more (``control_period=10``) can exceed it in the iterations before the fall, and are
+#: clipped.
+PITCH_RATE_BOUND = 2000.0
+
+
+def max_iteration_seconds(scenario: Scenario) -> float:
+    """The longest iteration of a scenario, s: ``control_period`` physics steps, or in a
+    stepwise world the most steps its ``steps_per_iteration`` histogram allows."""
+    steps = scenario.control_period
+    if scenario.steps_per_iteration:
+        weights = scenario.steps_per_iteration
+        steps = max(steps, max(k for k, w in enumerate(weights) if w > 0))
+    return steps * scenario.physics_dt
+
+
+def pitch_bound(scenario: str | Scenario) -> float:
+    """The bound of the observed pitch reading: the limit plus what
+    :data:`PITCH_RATE_BOUND` adds in the longest iteration (in the reading's units), at
+    most the reading's range (true pitch: an asin, +-90 deg; quaternion-y: +-180/3.14)."""
+    sc = get_scenario(scenario)
+    overshoot = PITCH_RATE_BOUND * max_iteration_seconds(sc)  # true degrees
+    if sc.pitch_reading == "true":
+        return min(90.0, sc.pitch_limit + overshoot)
+    # q_y = sin(theta / 2): a reading changes by at most half a true degree per degree
+    reading_range = env_lib.quat_y_reading(1.0)
+    per_degree = reading_range * math.radians(0.5)
+    return min(reading_range, sc.pitch_limit + overshoot * per_degree)
 
 
 class BalanceRobotEnv(gymnasium.Env):
     """The paper's balance task for one scenario, as a Gymnasium environment.
 
     Args:
-        scenario: a registered scenario name or a :class:`~replication.scenarios.Scenario`.
+        scenario: a registered scenario name or a :class:`~replication.scenarios.Scenario`
+            (default ``learnable``, in which the paper's learners and PPO can balance).
         actions: ``"discrete"`` (the paper's 10 velocities), ``"continuous"`` (m/s) or
             ``"normalized"`` (-1..1, times 200 m/s).
         pitch_rate: also observe the pitch rate, deg/s.
+        normalize: divide each observation by its bound (observations in [-1, 1]).
         render_mode: ``None`` or ``"rgb_array"``.
         render_size: (height, width) of rendered frames, at most the offscreen framebuffer
             (480, 640).
@@ -78,9 +126,10 @@ class BalanceRobotEnv(gymnasium.Env):
 
     def __init__(
         self,
-        scenario: str | Scenario = "paper",
+        scenario: str | Scenario = "learnable",
         actions: str = "discrete",
         pitch_rate: bool = False,
+        normalize: bool = False,
         render_mode: str | None = None,
         render_size: tuple[int, int] = (240, 320),
         **overrides: Any,
@@ -113,15 +162,13 @@ class BalanceRobotEnv(gymnasium.Env):
         else:
             m = env_lib.MAX_COMMAND / self._scale
             self.action_space = spaces.Box(-m, m, shape=(1,), dtype=np.float32)
-        # Bounds: the true pitch is an asin in [-90, 90]; quat-y "degrees" are y * 180/3.14.
-        bound = 90.0 if self.scenario.pitch_reading == "true" else env_lib.quat_y_reading(1.0)
-        low, high = [-bound], [bound]
+        bounds = [pitch_bound(self.scenario)]
         if self._pitch_rate:
-            low.append(-PITCH_RATE_BOUND)
-            high.append(PITCH_RATE_BOUND)
-        self.observation_space = spaces.Box(
-            np.array(low, dtype=np.float32), np.array(high, dtype=np.float32), dtype=np.float32
-        )
+            bounds.append(PITCH_RATE_BOUND)
+        self._bound = np.array(bounds, dtype=np.float32)
+        self._normalize = bool(normalize)
+        high = np.ones_like(self._bound) if self._normalize else self._bound.copy()
+        self.observation_space = spaces.Box(-high, high, dtype=np.float32)
 
     # --- gymnasium API -------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict | None = None):
@@ -175,9 +222,14 @@ class BalanceRobotEnv(gymnasium.Env):
 
     def _observe(self, reading: float) -> np.ndarray:
         if self._pitch_rate:
-            rate = min(max(self._env.pitch_rate(), -PITCH_RATE_BOUND), PITCH_RATE_BOUND)
-            return np.array([reading, rate], dtype=np.float32)
-        return np.array([reading], dtype=np.float32)
+            obs = np.array([reading, self._env.pitch_rate()], dtype=np.float32)
+        else:
+            obs = np.array([reading], dtype=np.float32)
+        np.clip(obs, -self._bound, self._bound, out=obs)
+        if self._normalize:
+            obs /= self._bound
+            np.clip(obs, -1.0, 1.0, out=obs)  # float32 rounding of the quotient
+        return obs
 
     def _info(self) -> dict:
         return {"iteration": self._env.iteration}

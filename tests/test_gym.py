@@ -175,3 +175,91 @@ def test_render_rgb_array():
     assert frame.shape == (48, 64, 3) and frame.dtype == np.uint8
     assert frame.std() > 5.0  # a picture, not a blank
     assert gym_env.BalanceRobotEnv("paper").render() is None
+
+
+def test_default_scenario_is_learnable():
+    e = _make()
+    assert e.unwrapped.scenario == scenarios.get("learnable")
+    assert gym_env.BalanceRobotEnv().scenario == scenarios.get("learnable")
+
+
+def _policies(e, seed, episodes=12):
+    """Observations (raw, before clipping) of random and bang-bang episodes."""
+    rng = np.random.default_rng(seed)
+    seen = []
+    for ep in range(episodes):
+        e.reset(seed=seed + ep)
+        for t in range(2000):
+            a = [int(rng.integers(10)), 9, 0 if t % 2 else 9][ep % 3]
+            obs, _, terminated, truncated, _ = e.step(a)
+            inner = e.dm_env
+            seen.append((inner.physics.pitch_reading(e.scenario.pitch_reading), inner.pitch_rate()))
+            assert e.observation_space.contains(obs)
+            if terminated or truncated:
+                break
+    return np.array(seen)
+
+
+@pytest.mark.parametrize("name", scenarios.names())
+def test_observation_bounds_hold_what_episodes_reach(name):
+    """Random and bang-bang +-200 m/s episodes stay inside the bounds: nothing clipped."""
+    e = gym_env.BalanceRobotEnv(name, pitch_rate=True)
+    seen = np.abs(_policies(e, seed=0))
+    high = e.observation_space.high
+    assert np.all(seen < high), (seen.max(axis=0), high)
+    assert e.scenario.pitch_limit < high[0] <= e.scenario.pitch_limit + 5.1
+
+
+@pytest.mark.parametrize("name", ["learnable", "original-code"])
+def test_rate_bound_is_of_the_order_of_what_falls_reach(name):
+    e = gym_env.BalanceRobotEnv(name, pitch_rate=True)
+    reached = np.abs(_policies(e, seed=0))[:, 1].max()
+    assert 500.0 < reached < gym_env.PITCH_RATE_BOUND <= 4 * reached
+
+
+def test_pitch_bound_grows_with_the_iteration_and_stays_in_range():
+    assert gym_env.pitch_bound("learnable") == pytest.approx(5.0 + gym_env.PITCH_RATE_BOUND / 1000)
+    long = scenarios.get("learnable", control_period=50)
+    assert gym_env.pitch_bound(long) == 90.0
+    quat = scenarios.get("original-code", control_period=200)
+    assert gym_env.pitch_bound(quat) == pytest.approx(env.quat_y_reading(1.0))
+
+
+def test_long_iterations_are_clipped_into_the_space():
+    e = gym_env.BalanceRobotEnv("learnable", pitch_rate=True, control_period=50)
+    e.reset(seed=0)
+    for t in range(40):
+        obs, _, terminated, truncated, _ = e.step(9 if t % 2 else 0)
+        assert e.observation_space.contains(obs)
+        if terminated:
+            break
+
+
+@pytest.mark.parametrize("name", ["learnable", "original-code"])
+def test_normalize_divides_by_the_bounds(name):
+    raw = gym_env.BalanceRobotEnv(name, pitch_rate=True)
+    norm = gym_env.BalanceRobotEnv(name, pitch_rate=True, normalize=True)
+    assert norm.observation_space == gymnasium.spaces.Box(-1.0, 1.0, (2,), np.float32)
+    high = raw.observation_space.high
+    a, _ = raw.reset(seed=5)
+    b, _ = norm.reset(seed=5)
+    rates = []
+    for index in np.random.RandomState(1).randint(0, 10, size=300):
+        np.testing.assert_allclose(b, a / high, rtol=1e-6)
+        assert norm.observation_space.contains(b)
+        rates.append(abs(b[1]))
+        a, _, done_a, trunc_a, _ = raw.step(index)
+        b, _, done_b, trunc_b, _ = norm.step(index)
+        assert (done_a, trunc_a) == (done_b, trunc_b)
+        if done_a or trunc_a:
+            a, _ = raw.reset()
+            b, _ = norm.reset()
+    assert max(rates) > 0.1  # the rate is of the pitch's order, not 1000 times it
+
+
+def test_normalize_passes_both_checkers():
+    e = gym_env.BalanceRobotEnv(pitch_rate=True, normalize=True)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        gym_check_env(e, skip_render_check=True)
+        sb3_check_env(e, warn=True)
