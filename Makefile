@@ -74,19 +74,16 @@ SEEDS ?=
 SCENARIO ?=
 QUICK ?=
 RRD ?= $(firstword $(sort $(wildcard results/recordings/*.rrd)))
-LAB_SETTINGS := $(VENV)/share/jupyter/lab/settings/overrides.json
 
 replicate: $(STAMP)  ## every notebook into results/ (QUICK=1, SEEDS="0 1", SCENARIO=name)
 	@$(VENV)/bin/jupyter kernelspec list 2>/dev/null | grep -q '^ *replication ' || \
 		$(PY) -m ipykernel install --sys-prefix --name replication --display-name "replication (.venv)" >/dev/null
 	$(PY) -m replication.pipeline $(if $(QUICK),--quick) $(if $(SEEDS),--seeds $(SEEDS)) $(if $(SCENARIO),--scenario $(SCENARIO))
 
-lab: $(STAMP)  ## JupyterLab on notebooks/ (the .py notebooks open as notebooks, kernel 'replication')
+lab: $(STAMP)  ## JupyterLab on notebooks/ (the .py notebooks open as notebooks, kernel 'replication'; replication/lab.py)
 	@$(VENV)/bin/jupyter kernelspec list 2>/dev/null | grep -q '^ *replication ' || \
 		$(PY) -m ipykernel install --sys-prefix --name replication --display-name "replication (.venv)" >/dev/null
-	@mkdir -p $(dir $(LAB_SETTINGS))
-	@echo '{"@jupyterlab/docmanager-extension:plugin": {"defaultViewers": {"python": "Jupytext Notebook"}}}' > $(LAB_SETTINGS)
-	$(VENV)/bin/jupyter lab --notebook-dir=notebooks $(if $(filter 0,$(shell id -u)),--allow-root)
+	$(PY) -m replication.lab --notebook-dir=notebooks $(if $(filter 0,$(shell id -u)),--allow-root)
 
 view: $(STAMP)  ## open the Rerun viewer on a recording (RRD=path; default: the first in results/recordings)
 	@test -n "$(RRD)" || { echo "no recording: run 'make replicate' first or pass RRD=path.rrd"; exit 1; }

@@ -83,10 +83,18 @@ def kernel_name() -> str:
 
 
 def kernel_manager_class():
-    """nbclient's kernel manager, noting each kernel's process group when it starts."""
+    """nbclient's kernel manager, noting each kernel's process group when it starts.
+
+    It provisions CurveZMQ keys for kernels that declare support (ipykernel's kernelspecs
+    do), jupyter_client's ``transport_encryption="auto"``: the supported way to keep
+    IPKernelApp from warning that the kernel runs over TCP without encryption."""
     from jupyter_client.manager import AsyncKernelManager  # optional: heavy import
 
     class TrackedKernelManager(AsyncKernelManager):
+        def __init__(self, **kwargs):
+            kwargs.setdefault("transport_encryption", "auto")
+            super().__init__(**kwargs)
+
         async def _async_launch_kernel(self, kernel_cmd, **kw):
             await super()._async_launch_kernel(kernel_cmd, **kw)
             prov = self.provisioner

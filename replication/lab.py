@@ -1,0 +1,104 @@
+"""``make lab``: JupyterLab on ``notebooks/`` with the project's settings.
+
+``python -m replication.lab [jupyter lab options]`` (what ``make lab`` runs)
+
+* writes the venv's JupyterLab ``overrides.json`` (the jupytext ``.py`` notebooks open as
+  notebooks) only when its content differs, so an unchanged file keeps its mtime;
+* starts ``jupyter lab`` with :data:`SERVER_OPTIONS`:
+
+  - ``ServerApp.kernel_websocket_connection_class``: :class:`KernelWebsocketConnection`.
+    jupyter_server's kernel websocket handler awaits the kernel's ``kernel_info`` reply
+    before it completes the websocket handshake; a browser that closes the socket in that
+    window (JupyterLab does on the first load of a notebook, while the new kernel starts)
+    makes the handler's ``on_close`` drop its connection, and the handshake that follows
+    reads the dropped connection's ``kernel_ws_protocol``: ``AttributeError: 'NoneType'
+    object has no attribute 'kernel_ws_protocol'``, a logged 500 (jupyter_server issue
+    1265, unfixed in the locked 2.21.2). The class ends such a request quietly instead.
+  - ``MappingKernelManager.transport_encryption=auto``: the kernel manager provisions
+    CurveZMQ keys for kernels whose kernelspec declares ``supported_encryption: curve``
+    (ipykernel's do), so IPKernelApp no longer warns that the kernel runs over TCP without
+    encryption. The pipeline's kernel manager does the same for papermill.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import sys
+from pathlib import Path
+
+from jupyter_server.services.kernels.connection.channels import ZMQChannelsWebsocketConnection
+from tornado import web
+
+#: JupyterLab settings: the jupytext ``.py`` files open with the notebook viewer.
+LAB_OVERRIDES = {
+    "@jupyterlab/docmanager-extension:plugin": {
+        "defaultViewers": {"python": "Jupytext Notebook"},
+    }
+}
+#: The server options ``make lab`` (and the tests' server) pass to ``jupyter lab``.
+SERVER_OPTIONS = (
+    "--ServerApp.kernel_websocket_connection_class=replication.lab.KernelWebsocketConnection",
+    "--MappingKernelManager.transport_encryption=auto",
+)
+
+
+class KernelWebsocketConnection(ZMQChannelsWebsocketConnection):
+    """jupyter_server's kernel websocket connection, which ends quietly when the browser
+    closed the socket before the handshake (instead of the handler's 500)."""
+
+    _closed_early = False
+
+    async def prepare(self):
+        """Waits for the kernel as the base class does; if the socket was closed meanwhile,
+        finishes the request before the handshake (tornado logs a ``Finish`` at debug level
+        only; the connection's ``disconnect`` has already released the kernel channels)."""
+        await super().prepare()
+        if self._closed_early:
+            self.log.debug("kernel websocket %s closed before its handshake", self.kernel_id)
+            raise web.Finish()
+
+    def disconnect(self):
+        """The base class's disconnect, remembered for :meth:`prepare`."""
+        self._closed_early = True
+        return super().disconnect()
+
+
+def overrides_path(prefix: str | Path = sys.prefix) -> Path:
+    """The JupyterLab settings overrides of the environment at ``prefix``."""
+    return Path(prefix, "share", "jupyter", "lab", "settings", "overrides.json")
+
+
+def write_overrides(path: str | Path | None = None) -> bool:
+    """Writes :data:`LAB_OVERRIDES` to ``path`` unless it already holds exactly that JSON
+    text; True if it wrote."""
+    path = Path(path) if path is not None else overrides_path()
+    text = json.dumps(LAB_OVERRIDES, indent=2) + "\n"
+    try:
+        if path.read_text() == text:
+            return False
+    except (FileNotFoundError, UnicodeDecodeError):
+        pass
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(text)
+    return True
+
+
+def lab_command(*options: str) -> list[str]:
+    """The ``jupyter lab`` command line with :data:`SERVER_OPTIONS` and ``options``."""
+    jupyter = shutil.which("jupyter", path=str(Path(sys.executable).parent)) or "jupyter"
+    return [jupyter, "lab", *SERVER_OPTIONS, *options]
+
+
+def main(argv: list[str] | None = None) -> None:
+    """Writes the overrides if needed, then replaces this process by ``jupyter lab``."""
+    options = sys.argv[1:] if argv is None else argv
+    if write_overrides():
+        print(f"wrote {overrides_path()}")
+    command = lab_command(*options)
+    os.execv(command[0], command)
+
+
+if __name__ == "__main__":
+    main()
