@@ -9,7 +9,7 @@ export PYTHONHASHSEED := 0
 export OMP_NUM_THREADS ?= 1
 export MKL_NUM_THREADS ?= 1
 
-.PHONY: help venv test test-slow lint format lock bench clean replicate lab view cross-check-ode
+.PHONY: help venv test test-slow test-lab lint format lock bench clean replicate lab view cross-check-ode
 
 help:  ## list the targets
 	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | sed 's/:.*## /\t/'
@@ -27,7 +27,10 @@ $(STAMP): environment.lock
 venv: $(STAMP)  ## create .venv from environment.lock
 
 test: $(STAMP)  ## run the test suite (fast; the README's test command)
-	$(PY) -m pytest -q -n 2 --dist loadgroup -m "not slow"
+	$(PY) -m pytest -q -n 2 --dist loadgroup -m "not slow and not lab"
+
+test-lab: $(STAMP)  ## a fresh JupyterLab server opens every notebook: no server error, no kernel warning (about a minute)
+	$(PY) -m pytest -q -p no:xdist -m lab tests/test_lab.py
 
 test-slow: $(STAMP)  ## run the long learning checks (marked slow)
 	$(PY) -m pytest -q -m slow

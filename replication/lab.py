@@ -9,8 +9,8 @@
   - ``ServerApp.kernel_websocket_connection_class``: :class:`KernelWebsocketConnection`.
     jupyter_server's kernel websocket handler awaits the kernel's ``kernel_info`` reply
     before it completes the websocket handshake; a browser that closes the socket in that
-    window (JupyterLab does on the first load of a notebook, while the new kernel starts)
-    makes the handler's ``on_close`` drop its connection, and the handshake that follows
+    window (the first page load's 500 of issue 10 came from one, while the new kernel
+    started) makes the handler's ``on_close`` drop its connection, and the handshake that follows
     reads the dropped connection's ``kernel_ws_protocol``: ``AttributeError: 'NoneType'
     object has no attribute 'kernel_ws_protocol'``, a logged 500 (jupyter_server issue
     1265, unfixed in the locked 2.21.2). The class ends such a request quietly instead.

@@ -3,10 +3,10 @@
 One server is started as ``make lab`` starts it (:func:`replication.lab.lab_command`), on a
 free port with a token. For each notebook it does what JupyterLab's first load of it does
 on the wire: the page, the notebook through jupytext's contents manager, a session with
-the ``replication`` kernel, a kernel websocket closed before its handshake (what the
-browser does while the new kernel starts: the race behind jupyter_server's 500), and a
+the ``replication`` kernel, a kernel websocket closed before its handshake (the race
+behind the first page load's 500 from jupyter_server), and a
 kernel websocket that completes a ``kernel_info`` round trip. Then the server's whole log
-must hold no error, no traceback and no kernel warning.
+must hold no error, no traceback and no kernel warning. Run with ``make test-lab``.
 """
 
 from __future__ import annotations
@@ -26,6 +26,10 @@ import pytest
 from tornado.websocket import websocket_connect
 
 from replication import lab, paths
+
+#: A real server and seven kernels: 40 s on an idle 2-core machine, minutes on a loaded
+#: one, so these run in ``make test-lab`` (marker ``lab``), not in ``make test``.
+LAB = pytest.mark.lab
 
 NOTEBOOKS = sorted(p.name for p in paths.NOTEBOOKS.glob("[0-9]*.py"))
 TOKEN = uuid.uuid4().hex
@@ -71,7 +75,7 @@ def server(tmp_path_factory):
         )
     s = Server(port, log)
     try:
-        deadline = time.monotonic() + 60
+        deadline = time.monotonic() + 180
         while True:
             try:
                 s.request("GET", "/api/status")
@@ -133,7 +137,7 @@ async def _kernel_info(server: Server, kernel_id: str) -> dict:
 @pytest.fixture(scope="module")
 def opened(server):
     """Every notebook opened as JupyterLab's first load opens it; then the server log."""
-    contents = {}
+    contents, languages = {}, {}
     for name in NOTEBOOKS:
         status, page = server.request("GET", f"/lab/tree/{name}", raw=True)
         assert status == 200 and b"jupyter-config-data" in page
@@ -147,21 +151,51 @@ def opened(server):
         _close_before_handshake(server, kernel_id)
         info = asyncio.run(_kernel_info(server, kernel_id))
         assert info["status"] == "ok" and info["language_info"]["name"] == "python"
+        languages[name] = info["language_info"]
         server.request("DELETE", f"/api/sessions/{session['id']}", raw=True)
     time.sleep(1.0)  # let the server log the kernels' shutdowns
-    return contents, server.log.read_text()
+    specs = server.request("GET", "/api/kernelspecs")["kernelspecs"]
+    return contents, server.log.read_text(), languages, specs
 
 
+@LAB
+def test_opening_a_notebook_changes_none_of_its_metadata(opened):
+    """When its kernel starts, JupyterLab sets the notebook's ``kernelspec`` to the spec's
+    (name, display_name, language) and its ``language_info`` to the kernel's
+    ``kernel_info`` reply; @jupyter/ydoc's ``setMetadata`` does nothing for a value
+    deep-equal to the current one. So a notebook whose jupytext header holds exactly those
+    values is not marked modified on opening (and ``notebook_metadata_filter:
+    language_info`` keeps them in the header when JupyterLab saves it)."""
+    contents, _, languages, specs = opened
+    spec = specs["replication"]["spec"]
+    expected_spec = {"name": "replication", "display_name": spec["display_name"]}
+    expected_spec["language"] = spec["language"]
+    for name, model in contents.items():
+        metadata = model["content"]["metadata"]
+        assert metadata["kernelspec"] == expected_spec, name
+        header, reported = dict(metadata["language_info"]), dict(languages[name])
+        header_version, kernel_version = header.pop("version"), reported.pop("version")
+        assert header == reported, name
+        assert "language_info" in metadata["jupytext"]["notebook_metadata_filter"], name
+        if header_version != kernel_version:
+            pytest.skip(
+                f"the headers' language_info.version {header_version} is not this "
+                f"machine's Python {kernel_version}: JupyterLab marks the notebooks modified"
+            )
+
+
+@LAB
 def test_the_notebooks_open_as_notebooks_with_the_replication_kernel(opened):
-    contents, _ = opened
+    contents = opened[0]
     assert len(contents) >= 7
     for name, model in contents.items():
         assert model["type"] == "notebook", name
         assert model["content"]["metadata"]["kernelspec"]["name"] == "replication", name
 
 
+@LAB
 def test_opening_every_notebook_logs_no_server_error(opened):
-    _, log = opened
+    log = opened[1]
     assert "Kernel started" in log
     bad = [
         line
@@ -175,13 +209,14 @@ def test_opening_every_notebook_logs_no_server_error(opened):
     assert not bad, log
 
 
+@LAB
 def test_kernels_start_without_the_tcp_warning(opened):
     """The server provisions CurveZMQ keys (``transport_encryption=auto``), so IPKernelApp
     does not warn that it runs over TCP without encryption; nor does it warn otherwise.
     (The server's one remaining warning, tornado 6.6's "websocket_ping_timeout cannot be
     longer than the websocket_ping_interval", is about jupyter_server's ping settings in
     milliseconds and is not a kernel's.)"""
-    _, log = opened
+    log = opened[1]
     assert "IPKernelApp" not in log and "without encryption" not in log, log
 
 
