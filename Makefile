@@ -9,7 +9,7 @@ export PYTHONHASHSEED := 0
 export OMP_NUM_THREADS ?= 1
 export MKL_NUM_THREADS ?= 1
 
-.PHONY: help venv test test-slow lint format lock bench clean replicate lab view cross-check-ode
+.PHONY: help venv test test-slow test-lab lint format lock bench clean replicate lab view cross-check-ode
 
 help:  ## list the targets
 	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | sed 's/:.*## /\t/'
@@ -20,14 +20,17 @@ $(STAMP): environment.lock
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -r environment.lock
-	$(PY) -c "import site, pathlib; pathlib.Path(site.getsitepackages()[0], 'replication-dev.pth').write_text('$(CURDIR)\n')"
+	$(PY) -m pip install --quiet --no-deps -e .
 	$(PY) -m ipykernel install --sys-prefix --name replication --display-name "replication (.venv)" >/dev/null
 	touch $@
 
 venv: $(STAMP)  ## create .venv from environment.lock
 
 test: $(STAMP)  ## run the test suite (fast; the README's test command)
-	$(PY) -m pytest -q -n 2 --dist loadgroup -m "not slow"
+	$(PY) -m pytest -q -n 2 --dist loadgroup -m "not slow and not lab"
+
+test-lab: $(STAMP)  ## a fresh JupyterLab server opens every notebook: no server error, no kernel warning (about a minute)
+	$(PY) -m pytest -q -p no:xdist -m lab tests/test_lab.py
 
 test-slow: $(STAMP)  ## run the long learning checks (marked slow)
 	$(PY) -m pytest -q -m slow
@@ -74,19 +77,16 @@ SEEDS ?=
 SCENARIO ?=
 QUICK ?=
 RRD ?= $(firstword $(sort $(wildcard results/recordings/*.rrd)))
-LAB_SETTINGS := $(VENV)/share/jupyter/lab/settings/overrides.json
 
 replicate: $(STAMP)  ## every notebook into results/ (QUICK=1, SEEDS="0 1", SCENARIO=name)
 	@$(VENV)/bin/jupyter kernelspec list 2>/dev/null | grep -q '^ *replication ' || \
 		$(PY) -m ipykernel install --sys-prefix --name replication --display-name "replication (.venv)" >/dev/null
 	$(PY) -m replication.pipeline $(if $(QUICK),--quick) $(if $(SEEDS),--seeds $(SEEDS)) $(if $(SCENARIO),--scenario $(SCENARIO))
 
-lab: $(STAMP)  ## JupyterLab on notebooks/ (the .py notebooks open as notebooks, kernel 'replication')
+lab: $(STAMP)  ## JupyterLab on notebooks/ (the .py notebooks open as notebooks, kernel 'replication'; replication/lab.py)
 	@$(VENV)/bin/jupyter kernelspec list 2>/dev/null | grep -q '^ *replication ' || \
 		$(PY) -m ipykernel install --sys-prefix --name replication --display-name "replication (.venv)" >/dev/null
-	@mkdir -p $(dir $(LAB_SETTINGS))
-	@echo '{"@jupyterlab/docmanager-extension:plugin": {"defaultViewers": {"python": "Jupytext Notebook"}}}' > $(LAB_SETTINGS)
-	$(VENV)/bin/jupyter lab --notebook-dir=notebooks $(if $(filter 0,$(shell id -u)),--allow-root)
+	$(PY) -m replication.lab --notebook-dir=notebooks $(if $(filter 0,$(shell id -u)),--allow-root)
 
 view: $(STAMP)  ## open the Rerun viewer on a recording (RRD=path; default: the first in results/recordings)
 	@test -n "$(RRD)" || { echo "no recording: run 'make replicate' first or pass RRD=path.rrd"; exit 1; }
