@@ -6,10 +6,14 @@ entity per policy:
 
 * ``<policy>/robot/{chassis,left_wheel,right_wheel}`` -- the robot in 3D: a box and two
   cylinders of the MJCF's sizes, posed every ``pose_every`` iterations from the simulated
-  geom poses (each policy's robot is placed in its own lane, 0.4 m apart along y);
-* ``<policy>/pitch_deg``, ``pitch_reading``, ``pitch_rate_deg_s``, ``command_m_s``,
-  ``wheel_speed`` (left, right; rad/s), ``base_speed``, ``reward``, ``episode``, and
-  ``q_values`` (one series per action) when the policy has them;
+  geom poses (world coordinates: the robot is where the simulation put it);
+* ``<policy>/limits`` -- the pitch limit in 3D: two red lines at +-limit from the upright,
+  through the axle, riding with the wheels (posed with the robot, yaw only);
+* ``<policy>/floor`` -- a floor under everywhere the policy's robot went (0.5 m around);
+* ``<policy>/pitch_deg``, ``pitch_limit_deg`` (+-limit, true-pitch degrees, at each
+  episode's first and last iteration), ``pitch_reading``, ``pitch_rate_deg_s``,
+  ``command_m_s``, ``wheel_speed`` (left, right; rad/s), ``base_speed``, ``reward``,
+  ``episode``, and ``q_values`` (one series per action) when the policy has them;
 * ``<policy>/events`` -- a text log line at each episode's start and end;
 * ``<policy>/camera`` -- optionally, a JPEG frame from MuJoCo's offscreen renderer every
   ``camera_every`` iterations.
@@ -19,8 +23,19 @@ across a policy's episodes, so consecutive episodes play back one after the othe
 Learning curves (:meth:`Recording.learning_curves`) go on an ``episode`` timeline under
 ``learning/<configuration>/seed_<s>/``.
 
+A policy's name may have two levels, ``<group>/<policy>`` (notebook 05: learner, then
+scenario variant); each level is one entity-path part.
+
 Scalars and poses are sent column-wise (``rr.send_columns``): a 2000-iteration rollout
 costs tens of kilobytes.
+
+**Blueprint.** When the recording closes complete, :meth:`Recording.blueprint` lays out the
+viewer (``rerun.blueprint``): a tab per policy (per group, then per policy, for two-level
+names) with a large 3D view of that policy's robot only, its floor and its limit lines,
+the eye following the chassis; the camera frames in a 2D view beside it when logged; and
+time series of pitch with its limit lines, command and base speed, wheel speeds and the Q
+values. A last tab holds the learning curves (``episode`` timeline). The blueprint is sent
+into the ``.rrd`` and saved beside it as ``<name>.rbl`` (both written atomically).
 """
 
 from __future__ import annotations
@@ -35,6 +50,7 @@ import mujoco
 import numpy as np
 import pandas as pd
 import rerun as rr
+import rerun.blueprint as rrb
 from rerun.chunk import RrdReader
 
 from replication import env as env_mod
@@ -44,8 +60,13 @@ from replication.runs import store
 
 #: Geoms drawn in 3D, by MJCF name.
 ROBOT_GEOMS = ("chassis", "left_wheel", "right_wheel")
-#: Lateral spacing of the policies' robots in the 3D view, m.
-LANE_SPACING = 0.4
+#: The floor reaches this far beyond everywhere a policy's robot went, m.
+FLOOR_MARGIN = 0.5
+#: Length of the limit lines in 3D, from the axle, m.
+LIMIT_LINE_LENGTH = 0.3
+#: The 3D eye's offset from the robot's first chassis position (side view from -y), m.
+EYE_OFFSET = (0.45, -1.0, 0.3)
+LIMIT_COLOR = (220, 50, 47)
 _COLORS = {"chassis": (51, 115, 204), "left_wheel": (31, 31, 31), "right_wheel": (31, 31, 31)}
 _SCALARS = (
     ("pitch_deg", "pitch_true_deg"),
@@ -57,13 +78,40 @@ _SCALARS = (
 )
 
 
+_SERIES_NAMES = {
+    "pitch_deg": "true pitch",
+    "command_m_s": "command",
+    "base_speed": "base speed",
+    "pitch_rate_deg_s": "pitch rate",
+}
+
+
 def entity_part(name: str) -> str:
     """A label as one entity-path part: letters, digits, ``_ . -`` (others become ``_``)."""
     return re.sub(r"[^A-Za-z0-9_.\-]+", "_", str(name)).strip("_") or "_"
 
 
+def entity_name(name: str) -> str:
+    """A policy name as an entity path: each ``/``-separated level one :func:`entity_part`."""
+    return "/".join(entity_part(p) for p in str(name).split("/") if p.strip()) or "_"
+
+
 def _quat_wxyz_to_xyzw(q: np.ndarray) -> np.ndarray:
     return np.concatenate([q[..., 1:], q[..., :1]], axis=-1)
+
+
+def _axle_frames(
+    poses: Sequence[tuple[int, np.ndarray, np.ndarray]],
+) -> tuple[np.ndarray, np.ndarray]:
+    """Per pose, the wheels' midpoint and the robot's yaw (from the wheel axis) as xyzw quaternions."""
+    left = np.stack([p[1][ROBOT_GEOMS.index("left_wheel")] for p in poses])
+    right = np.stack([p[1][ROBOT_GEOMS.index("right_wheel")] for p in poses])
+    axis = left - right
+    yaw = np.arctan2(axis[:, 1], axis[:, 0]) - math.pi / 2  # left wheel at +y: yaw 0
+    quat = np.zeros((len(poses), 4))
+    quat[:, 2] = np.sin(yaw / 2)
+    quat[:, 3] = np.cos(yaw / 2)
+    return (left + right) / 2, quat
 
 
 class Recording:
@@ -101,20 +149,13 @@ class Recording:
         self.rec = rr.RecordingStream(application_id, recording_id=recording_id or self.path.stem)
         self._file = files.AtomicFile(self.path)  # renamed onto path when closed complete
         self.rec.save(str(self._file.tmp))
+        self.application_id = application_id
         self.rec.log("/", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
-        self.rec.log(
-            "floor",
-            rr.Boxes3D(
-                half_sizes=[[1.0, 2.0, 0.001]],
-                centers=[[0.0, 0.0, -0.001]],
-                colors=[(200, 200, 200)],
-            ),
-            static=True,
-        )
         self._cursor: dict[
             str, tuple[int, float, int]
         ] = {}  # entity -> (iteration, time, episodes)
-        self._lanes: dict[str, int] = {}
+        self._policies: dict[str, dict[str, Any]] = {}  # entity -> what the blueprint shows
+        self._curves: list[tuple[str, bool]] = []  # (curve entity, moving average?) per run
         self._closed = False
 
     # --- context manager ----------------------------------------------------------------
@@ -124,17 +165,33 @@ class Recording:
     def __exit__(self, exc_type, *exc) -> None:
         self.close(complete=exc_type is None)
 
+    @property
+    def blueprint_path(self) -> Path:
+        """The blueprint file beside the recording: ``<name>.rbl``."""
+        return self.path.with_suffix(".rbl")
+
     def close(self, complete: bool = True) -> None:
-        """Flushes and closes the file: renamed onto :attr:`path` if ``complete``, else
-        removed (an interrupted recording never sits under the final name)."""
+        """Flushes and closes the file: if ``complete``, sends :meth:`blueprint` into it,
+        saves it as :attr:`blueprint_path`, and renames the recording onto :attr:`path`;
+        else removes it (an interrupted recording never sits under the final name)."""
         if not self._closed:
             self._closed = True
-            self.rec.flush()
-            self.rec.disconnect()
-            if complete:
-                self._file.commit()
-            else:
-                self._file.discard()
+            try:
+                if complete:
+                    bp = self.blueprint()
+                    self.rec.send_blueprint(bp, make_active=True, make_default=True)
+                    with files.atomic_path(self.blueprint_path) as tmp:
+                        bp.save(self.application_id, tmp)
+            except BaseException:
+                complete = False
+                raise
+            finally:
+                self.rec.flush()
+                self.rec.disconnect()
+                if complete:
+                    self._file.commit()
+                else:
+                    self._file.discard()
 
     # --- rollouts -----------------------------------------------------------------------
     def rollout(
@@ -173,10 +230,6 @@ class Recording:
         return table
 
     def _static_robot(self, ent: str, e) -> None:
-        lane = self._lanes.setdefault(ent, len(self._lanes))
-        self.rec.log(
-            f"{ent}/robot", rr.Transform3D(translation=[0.0, lane * LANE_SPACING, 0.0]), static=True
-        )
         sizes = e.physics.named.model.geom_size
         hx, hy, hz = (float(v) for v in sizes["chassis"])
         self.rec.log(
@@ -198,6 +251,31 @@ class Recording:
                 static=True,
             )
         self.rec.log(f"{ent}/wheel_speed", rr.SeriesLines(names=["left", "right"]), static=True)
+        for name, label in _SERIES_NAMES.items():
+            self.rec.log(f"{ent}/{name}", rr.SeriesLines(names=[label]), static=True)
+        limit = env_mod.true_pitch_limit(e.scenario)
+        self.rec.log(
+            f"{ent}/pitch_limit_deg",
+            rr.SeriesLines(
+                names=[f"+{limit:.3g}° limit", f"-{limit:.3g}° limit"],
+                colors=[LIMIT_COLOR, LIMIT_COLOR],
+                widths=[1.0, 1.0],
+            ),
+            static=True,
+        )
+        a, r = math.radians(limit), LIMIT_LINE_LENGTH
+        self.rec.log(
+            f"{ent}/limits",
+            rr.LineStrips3D(
+                [[[0.0, 0.0, 0.0], [k * r * math.sin(a), 0.0, r * math.cos(a)]] for k in (1, -1)],
+                colors=[LIMIT_COLOR, LIMIT_COLOR],
+                radii=[0.002, 0.002],
+                labels=[f"+{limit:.3g}°", f"-{limit:.3g}°"],
+                show_labels=True,
+            ),
+            static=True,
+        )
+        self._policies[ent] = {"limit": limit, "q": False, "camera": False, "bounds": None}
 
     def log_rollout(
         self,
@@ -210,13 +288,14 @@ class Recording:
         actions: Sequence[float] | None = None,
     ) -> None:
         """Logs a rollout table (and captured poses and frames) as the entity's next episode."""
-        ent = entity_part(entity)
+        ent = entity_name(entity)
         if ent not in self._cursor:
             self._static_robot(ent, e)
             if "q_values" in table.columns and actions is not None:
                 names = [f"v={a:g}" for a in actions]
                 self.rec.log(f"{ent}/q_values", rr.SeriesLines(names=names), static=True)
             self._cursor[ent] = (0, 0.0, 0)
+        info = self._policies[ent]
         it0, t0, episode = self._cursor[ent]
         n = len(table)
         if n == 0:
@@ -239,11 +318,22 @@ class Recording:
             indexes=idx,
             columns=rr.Scalars.columns(scalars=np.full(n, float(episode))),
         )
+        limit = info["limit"]
+        ends = [0, n - 1] if n > 1 else [0]
+        self.rec.send_columns(
+            f"{ent}/pitch_limit_deg",
+            indexes=[
+                rr.TimeColumn("iteration", sequence=it[ends]),
+                rr.TimeColumn("sim_time", duration=t[ends]),
+            ],
+            columns=rr.Scalars.columns(scalars=np.array([[limit, -limit]] * len(ends))),
+        )
         if "q_values" in table.columns:
             q = np.stack([np.asarray(v, dtype=np.float64) for v in table["q_values"]])
             self.rec.send_columns(
                 f"{ent}/q_values", indexes=idx, columns=rr.Scalars.columns(scalars=q)
             )
+            info["q"] = True
         if poses:
             p_it = np.array([p[0] for p in poses], dtype=np.int64)
             p_t = t0 + table.set_index("iteration").loc[p_it, "time_s"].to_numpy(dtype=np.float64)
@@ -259,10 +349,18 @@ class Recording:
                     indexes=p_idx,
                     columns=rr.Transform3D.columns(translation=pos, quaternion=quat),
                 )
+            axle, yaw = _axle_frames(poses)
+            self.rec.send_columns(
+                f"{ent}/limits",
+                indexes=p_idx,
+                columns=rr.Transform3D.columns(translation=axle, quaternion=yaw),
+            )
+            self._floor(ent, np.concatenate([np.stack(p[1]) for p in poses]), poses[0][1][0])
         for i, img in frames:
             self.rec.set_time("iteration", sequence=int(it0 + i))
             self.rec.set_time("sim_time", duration=float(t0 + table["time_s"].iloc[i - 1]))
             self.rec.log(f"{ent}/camera", rr.Image(img).compress(jpeg_quality=70))
+            info["camera"] = True
         # Episode boundaries.
         last = table.iloc[-1]
         initial = table.attrs.get("initial_reading", math.nan)
@@ -288,6 +386,29 @@ class Recording:
         )
         self.rec.reset_time()
         self._cursor[ent] = (int(it[-1]), float(t[-1]), episode + 1)
+
+    def _floor(self, ent: str, points: np.ndarray, first_chassis: np.ndarray) -> None:
+        """(Re)logs the policy's floor: a thin box under every point its robot has been."""
+        info = self._policies[ent]
+        lo, hi = points[:, :2].min(axis=0), points[:, :2].max(axis=0)
+        if info["bounds"] is not None:
+            lo = np.minimum(lo, info["bounds"][0])
+            hi = np.maximum(hi, info["bounds"][1])
+        else:
+            info["start"] = np.asarray(first_chassis, dtype=np.float64)
+        info["bounds"] = (lo, hi)
+        centre = (lo + hi) / 2
+        half = (hi - lo) / 2 + FLOOR_MARGIN
+        self.rec.log(
+            f"{ent}/floor",
+            rr.Boxes3D(
+                half_sizes=[[half[0], half[1], 0.002]],
+                centers=[[centre[0], centre[1], -0.003]],  # top just below z = 0
+                colors=[(205, 205, 200)],
+                fill_mode="solid",
+            ),
+            static=True,
+        )
 
     # --- learning curves ----------------------------------------------------------------
     def learning_curves(
@@ -320,9 +441,13 @@ class Recording:
                 if v in ("", None) or (isinstance(v, float) and math.isnan(v)):
                     continue
                 parts.append(entity_part(f"{c}_{v:g}" if isinstance(v, float) else f"{v}"))
-            base = "/".join([root, *parts, f"seed_{int(first['seed'])}"])
+            seed = int(first["seed"])
+            base = "/".join([root, *parts, f"seed_{seed}"])
+            self._curves.append((base, bool(moving_average)))
             idx = [rr.TimeColumn("episode", sequence=run["episode"].to_numpy(dtype=np.int64))]
             ret = run["return"].to_numpy(dtype=np.float64)
+            for leaf in ("return", "return_ma"):
+                self.rec.log(f"{base}/{leaf}", rr.SeriesLines(names=[f"seed {seed}"]), static=True)
             self.rec.send_columns(
                 f"{base}/return", indexes=idx, columns=rr.Scalars.columns(scalars=ret)
             )
@@ -344,12 +469,102 @@ class Recording:
             n += 1
         return n
 
+    # --- blueprint ----------------------------------------------------------------------
+    def blueprint(self) -> rrb.Blueprint:
+        """The viewer's layout for what was logged: a tab per policy (a tab of tabs per group
+        of two-level names), then the learning curves; see the module docstring."""
+        tabs: list[rrb.Container | rrb.View] = []
+        groups: dict[str, list[str]] = {}
+        for ent in self._policies:
+            groups.setdefault(ent.split("/")[0] if "/" in ent else "", []).append(ent)
+        for head, ents in groups.items():
+            views = [self._policy_layout(ent) for ent in ents]
+            if head:
+                tabs.append(rrb.Tabs(*views, name=head))
+            else:
+                tabs.extend(views)
+        if self._curves:
+            tabs.append(self._learning_layout())
+        if not tabs:  # nothing logged: let the viewer choose
+            return rrb.Blueprint(auto_layout=True, auto_views=True)
+        root = tabs[0] if len(tabs) == 1 else rrb.Tabs(*tabs, active_tab=0)
+        timeline = "sim_time" if self._policies else "episode"
+        return rrb.Blueprint(
+            root,
+            rrb.BlueprintPanel(state="collapsed"),
+            rrb.SelectionPanel(state="collapsed"),
+            rrb.TimePanel(state="collapsed", timeline=timeline),
+            auto_layout=False,
+            auto_views=False,
+        )
+
+    def _policy_layout(self, ent: str) -> rrb.Container:
+        info = self._policies[ent]
+        label = ent.split("/")[-1]
+        start = np.asarray(info.get("start", (0.0, 0.0, 0.1)), dtype=np.float64)
+        robot = rrb.Spatial3DView(
+            origin="/",
+            contents=[f"+ /{ent}/robot/**", f"+ /{ent}/limits", f"+ /{ent}/floor"],
+            name=f"{label}: robot (eye follows the chassis)",
+            eye_controls=rrb.EyeControls3D(
+                position=start + np.asarray(EYE_OFFSET),
+                look_target=start,
+                eye_up=[0.0, 0.0, 1.0],
+                tracking_entity=f"/{ent}/robot/chassis",
+            ),
+            line_grid=rrb.LineGrid3D(
+                visible=True, spacing=0.1, color=[110, 110, 110, 255], stroke_width=1.0
+            ),
+        )
+        left: rrb.Container | rrb.View = robot
+        if info["camera"]:
+            camera = rrb.Spatial2DView(origin=f"/{ent}/camera", name=f"{label}: MuJoCo camera")
+            left = rrb.Vertical(robot, camera, row_shares=[3, 1])
+
+        def series(name: str, *leaves: str) -> rrb.TimeSeriesView:
+            return rrb.TimeSeriesView(
+                origin=f"/{ent}",
+                contents=[f"+ $origin/{leaf}" for leaf in leaves],
+                name=name,
+                plot_legend=rrb.PlotLegend(rrb.Corner2D.RightTop),
+            )
+
+        plots = [
+            series(f"pitch (deg), ±{info['limit']:.3g}° limit", "pitch_deg", "pitch_limit_deg"),
+            series("command and base speed (m/s)", "command_m_s", "base_speed"),
+            series("wheel speeds (rad/s)", "wheel_speed"),
+        ]
+        if info["q"]:
+            plots.append(series("Q value per action", "q_values"))
+        return rrb.Horizontal(left, rrb.Vertical(*plots), column_shares=[3, 2], name=label)
+
+    def _learning_layout(self) -> rrb.Container:
+        groups: dict[str, bool] = {}
+        for base, ma in self._curves:
+            group = base.rsplit("/", 1)[0]
+            groups[group] = groups.get(group, True) and ma
+        views = [
+            rrb.TimeSeriesView(
+                origin=f"/{group}",
+                contents=[f"+ $origin/**/{'return_ma' if ma else 'return'}"],
+                name=group.split("/", 1)[-1].replace("/", " · ")
+                + (": return, moving average" if ma else ": return"),
+                plot_legend=rrb.PlotLegend(rrb.Corner2D.LeftTop),
+            )
+            for group, ma in groups.items()
+        ]
+        name = "learning curves (episode timeline)"
+        if len(views) <= 6:
+            return rrb.Grid(*views, grid_columns=min(3, len(views)), name=name)
+        return rrb.Tabs(*views, name=name)
+
 
 def greedy_rollouts(
     recording: Recording,
     specs: Sequence,
     entity: str | None = None,
     runs_root: str | Path | None = None,
+    names: Sequence[str] | None = None,
 ) -> pd.DataFrame:
     """Rolls out and logs the greedy policy of each trained run, on its own scenario and seed.
 
@@ -358,19 +573,26 @@ def greedy_rollouts(
         specs: :class:`replication.runs.spec.RunSpec` of finished runs.
         entity: entity name; default per run configuration (kind, hidden, alpha).
         runs_root: the runs directory (default ``results/runs``).
+        names: one entity name per spec (overrides ``entity``), e.g. ``learner/variant``.
 
     Returns:
         The rollout tables stacked with ``key``, ``policy`` and ``seed`` columns.
     """
+    if names is not None and len(names) != len(specs):
+        raise ValueError(f"{len(names)} names for {len(specs)} runs")
     frames = []
-    for spec in specs:
+    for k, spec in enumerate(specs):
         policy = store.load_policy(spec, runs_root)
         e = env_mod.load(spec.scenario, seed=int(spec.seed))
         cfg = spec.agent
-        name = entity or (
-            f"{spec.kind}"
-            + (f"_{cfg.hidden_label}_g{cfg.gamma:g}" if spec.kind == "dqn" else "")
-            + f"_alpha_{cfg.alpha:g}"
+        name = (
+            (names[k] if names is not None else None)
+            or entity
+            or (
+                f"{spec.kind}"
+                + (f"_{cfg.hidden_label}_g{cfg.gamma:g}" if spec.kind == "dqn" else "")
+                + f"_alpha_{cfg.alpha:g}"
+            )
         )
         t = recording.rollout(name, e, policy, seed=int(spec.seed))
         t = t.drop(columns=["q_values"], errors="ignore")

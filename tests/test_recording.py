@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+import rerun.blueprint as rrb
 
 from replication import controllers, env, model, recording
 from replication.agents import GreedyQTable, QLearningConfig
@@ -50,18 +51,129 @@ def recorded(tmp_path_factory):
         "q": q_table,
         "q_policy": qpolicy,
         "n_curves": n_curves,
+        "rec": rec,
+        "env": e,
     }
 
 
-def test_rerun_cli_verifies_the_file(recorded):
+def test_rerun_cli_verifies_the_file_and_its_blueprint(recorded):
+    rbl = recorded["path"].with_suffix(".rbl")
+    assert rbl.is_file() and rbl == recorded["rec"].blueprint_path
     proc = subprocess.run(
-        [str(RERUN), "rrd", "verify", str(recorded["path"])],
+        [str(RERUN), "rrd", "verify", str(recorded["path"]), str(rbl)],
         capture_output=True,
         text=True,
         timeout=120,
     )
     assert proc.returncode == 0, proc.stdout + proc.stderr
-    assert "verified without error" in proc.stdout + proc.stderr
+    assert "2 files verified without error" in proc.stdout + proc.stderr
+
+
+def test_blueprint_is_also_inside_the_recording(recorded):
+    proc = subprocess.run(
+        [str(RERUN), "rrd", "print", str(recorded["path"])],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert "Blueprint" in proc.stdout  # a blueprint store beside the recording's own
+
+
+def _static(path, entity, field):
+    """The last static value of a ``Boxes3D`` component."""
+    from rerun.chunk import RrdReader
+
+    values = []
+    for chunk in RrdReader(str(path)).stream().filter(content=entity):
+        batch = chunk.to_record_batch()
+        name = f"Boxes3D:{field}"
+        if chunk.entity_path == entity and name in batch.schema.names:
+            values += [v for v in batch.column(batch.schema.names.index(name)).to_pylist() if v]
+    return values[-1]
+
+
+def _views(item):
+    """Every view under a blueprint container, depth first."""
+    if isinstance(item, rrb.View):
+        return [item]
+    return [v for c in item.contents for v in _views(c)]
+
+
+def test_blueprint_a_tab_per_policy_then_the_learning_curves(recorded):
+    bp = recorded["rec"].blueprint()
+    root = bp.root_container
+    assert isinstance(root, rrb.Tabs)
+    assert [t.name for t in root.contents] == [
+        "PID",
+        "Q_table",
+        "learning curves (episode timeline)",
+    ]
+    pid, q_table, curves = root.contents
+    # The 3D view shows that policy's robot, limits and floor only (no camera image, which
+    # without a pinhole would put a warning on the view), the eye following its chassis.
+    (robot,) = [v for v in _views(pid) if isinstance(v, rrb.Spatial3DView)]
+    assert robot.contents == ["+ /PID/robot/**", "+ /PID/limits", "+ /PID/floor"]
+    eye = robot.properties["EyeControls3D"]
+    assert str(eye.tracking_entity.as_arrow_array()[0]) == "/PID/robot/chassis"
+    # Frames were logged for the PID (camera_every=30): a 2D view of them.
+    (camera,) = [v for v in _views(pid) if isinstance(v, rrb.Spatial2DView)]
+    assert str(camera.origin) == "/PID/camera"
+    plots = {v.name: v.contents for v in _views(pid) if isinstance(v, rrb.TimeSeriesView)}
+    limit = env.true_pitch_limit(recorded["env"].scenario)
+    assert plots[f"pitch (deg), ±{limit:.3g}° limit"] == [
+        "+ $origin/pitch_deg",
+        "+ $origin/pitch_limit_deg",
+    ]
+    assert "Q value per action" not in plots  # a PID has no Q values
+    q_plots = [v.name for v in _views(q_table) if isinstance(v, rrb.TimeSeriesView)]
+    assert "Q value per action" in q_plots
+    assert [str(v.origin) for v in _views(curves)] == [
+        "/learning/qlearning/gamma_0.999/learnable/alpha_0.7",
+        "/learning/qlearning/gamma_0.999/learnable/alpha_0.8",
+    ]
+
+
+def test_two_level_names_make_a_tab_per_group(tmp_path):
+    e = env.load("learnable", seed=0, max_iterations=5)
+    with recording.Recording(tmp_path / "g.rrd") as rec:
+        for name in ("learner A/paper", "learner A/gazebo", "learner B/paper"):
+            rec.rollout(name, e, controllers.PID(), seed=0)
+        bp = rec.blueprint()
+    groups = bp.root_container.contents
+    assert [g.name for g in groups] == ["learner_A", "learner_B"]
+    assert [t.name for t in groups[0].contents] == ["paper", "gazebo"]
+    assert len(recording.read_scalars(tmp_path / "g.rrd", "learner_A/gazebo/pitch_deg")) == 5
+    assert (tmp_path / "g.rbl").is_file()
+
+
+def test_pitch_limit_lines_at_each_episodes_ends(recorded):
+    first, second = recorded["pid"]
+    limit = env.true_pitch_limit(recorded["env"].scenario)
+    back = recording.read_component(recorded["path"], "PID/pitch_limit_deg")
+    n1 = len(first)
+    assert back["iteration"].tolist() == [1, n1, n1 + 1, n1 + len(second)]
+    np.testing.assert_allclose(np.array(back["values"].tolist()), [[limit, -limit]] * 4)
+
+
+def test_limit_lines_ride_on_the_axle_and_the_floor_covers_the_path(recorded):
+    path = recorded["path"]
+    left, right, axle, chassis = (
+        np.array(
+            [v[0] for v in recording.read_component(path, ent, "Transform3D:translation")["values"]]
+        )
+        for ent in (
+            "PID/robot/left_wheel",
+            "PID/robot/right_wheel",
+            "PID/limits",
+            "PID/robot/chassis",
+        )
+    )
+    np.testing.assert_allclose(axle, (left + right) / 2, atol=1e-6)  # stored as float32
+    centre, half = (np.array(_static(path, "/PID/floor", c)[0]) for c in ("centers", "half_sizes"))
+    for p in (chassis, left, right):
+        assert (np.abs(p[:, :2] - centre[:2]) <= half[:2] - recording.FLOOR_MARGIN + 1e-6).all()
+    assert centre[2] + half[2] <= 0.0  # the floor's top is at or below z = 0
 
 
 def test_recording_is_small(recorded):
