@@ -30,6 +30,7 @@ iterations: int = 2000  # iteration cap per episode -> scenario max_iterations (
 compared_scenarios: list = []  # registered scenarios to compare (empty: all of them)
 ablation_bases: list = ["gazebo", "learnable"]  # scenarios whose mechanisms are undone in turn
 moving_average: int = 100  # the authors' smoothing window (0: off)
+recorded_count: int = 1  # seeds per learner and variant rolled out in the recording
 
 # %%
 from replication import figures, files, parameters, paths, recording, scenarios
@@ -46,6 +47,7 @@ globals().update(  # the checked values (list parameters given as text parsed)
         compared_scenarios=compared_scenarios,
         ablation_bases=ablation_bases,
         moving_average=moving_average,
+        recorded_count=recorded_count,
     )
 )
 {base: scenarios.ABLATIONS[base] for base in ablation_bases}
@@ -81,9 +83,21 @@ for stem, variants in groups.items():
         figures.show(fig, stem + suffix, curves, per_seed)
 
 # %% [markdown]
-# ## Rerun recording of the learning curves
+# ## Rerun recording: a greedy rollout of each learner under each variant, and the learning curves
+#
+# One tab per learner, in it one tab per variant (the runs are the cached ones above).
 
 # %%
+recorded = [
+    (spec, f"{learner}/{variant}")
+    for spec, learner, variant in experiments.scenario_specs(
+        compared_scenarios, seeds, episodes, iterations, bases=ablation_bases
+    )
+    if spec.seed in seeds[:recorded_count]
+]
 with recording.Recording(paths.recordings() / "05_scenarios.rrd") as rec:
+    greedy = recording.greedy_rollouts(
+        rec, [spec for spec, _ in recorded], names=[name for _, name in recorded]
+    )
     logged = rec.learning_curves(table, group=("learner", "variant"))
-logged
+greedy.groupby("policy", sort=False)["reward"].sum().rename("iterations held")

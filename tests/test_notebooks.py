@@ -16,7 +16,7 @@ import jupytext
 import pandas as pd
 import pytest
 
-from replication import paths, pipeline, scenarios
+from replication import paths, pipeline, recording, scenarios
 from replication.paper import experiments, settings
 
 pytestmark = pytest.mark.xdist_group("notebooks")
@@ -47,6 +47,7 @@ OUTPUTS = {
         "data/02_qlearning_episodes.parquet",
         "data/02_qlearning_capped_episodes.parquet",
         "recordings/02_qlearning.rrd",
+        "recordings/02_qlearning.rbl",  # its blueprint
     ],
     "03_dqn": [
         *_fig("fig5_dqn_architecture"),
@@ -55,6 +56,7 @@ OUTPUTS = {
         *_fig("fig7_dqn_run2_moving_average", seeds=True),
         "data/03_dqn_run1_episodes.parquet",
         "recordings/03_dqn.rrd",
+        "recordings/03_dqn.rbl",  # its blueprint
     ],
     "04_controllers": [
         *_fig("fig8_controllers", seeds=True),
@@ -66,6 +68,7 @@ OUTPUTS = {
         "data/04_rollouts_upright-com.parquet",
         "data/04_controllers_summary.csv",
         "recordings/04_controllers.rrd",
+        "recordings/04_controllers.rbl",  # its blueprint
     ],
     "05_scenarios": [
         *_fig("fig_scenarios", seeds=True),
@@ -74,6 +77,7 @@ OUTPUTS = {
         "data/05_scenarios_episodes.parquet",
         "data/05_scenarios_summary.csv",
         "recordings/05_scenarios.rrd",
+        "recordings/05_scenarios.rbl",  # its blueprint
     ],
     "06_authors_world": [
         *_fig("fig_authors_prefill"),
@@ -81,7 +85,12 @@ OUTPUTS = {
         "data/06_match_values.parquet",
         "data/06_match.csv",
     ],
-    "07_report": ["REPORT.md", "data/07_claims.csv", "recordings/learning_curves.rrd"],
+    "07_report": [
+        "REPORT.md",
+        "data/07_claims.csv",
+        "recordings/learning_curves.rrd",
+        "recordings/learning_curves.rbl",
+    ],
 }
 
 
@@ -191,6 +200,14 @@ def test_notebook_executes_and_writes_its_outputs(name, results):
         assert table["learner"].nunique() == len(experiments.SCENARIO_LEARNERS)
         ablated = table[~table["variant"].isin(scenarios.names())]
         assert set(ablated["learner"]) == set(experiments.ABLATION_LEARNERS)
+        # The recording holds a greedy rollout per learner and variant, not only curves.
+        rrd = results / "recordings/05_scenarios.rrd"
+        for learner, variant in (
+            (list(experiments.SCENARIO_LEARNERS)[0], "gazebo"),
+            (list(experiments.ABLATION_LEARNERS)[1], "learnable, command_hold as paper"),
+        ):
+            held = recording.read_scalars(rrd, recording.entity_name(f"{learner}/{variant}/reward"))
+            assert 1 <= len(held) <= 100
     if name == "06_authors_world":
         match_rows = pd.read_csv(results / "data/06_match.csv")
         assert set(match_rows["variant"]) == set(experiments.scenario_variants([], ("gazebo",)))
