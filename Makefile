@@ -9,7 +9,7 @@ export PYTHONHASHSEED := 0
 export OMP_NUM_THREADS ?= 1
 export MKL_NUM_THREADS ?= 1
 
-.PHONY: help venv test test-slow lint format lock bench clean replicate lab view cross-check-ode
+.PHONY: help venv test test-slow lint format lock bench clean replicate lab view check-viewer cross-check-ode
 
 help:  ## list the targets
 	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | sed 's/:.*## /\t/'
@@ -88,6 +88,20 @@ lab: $(STAMP)  ## JupyterLab on notebooks/ (the .py notebooks open as notebooks,
 	@echo '{"@jupyterlab/docmanager-extension:plugin": {"defaultViewers": {"python": "Jupytext Notebook"}}}' > $(LAB_SETTINGS)
 	$(VENV)/bin/jupyter lab --notebook-dir=notebooks $(if $(filter 0,$(shell id -u)),--allow-root)
 
-view: $(STAMP)  ## open the Rerun viewer on a recording (RRD=path; default: the first in results/recordings)
+WEB ?=
+PORT ?= 9090
+view: $(STAMP)  ## the Rerun viewer on a recording and its blueprint (RRD=path; WEB=1, or no $$DISPLAY: web viewer on 127.0.0.1:PORT)
 	@test -n "$(RRD)" || { echo "no recording: run 'make replicate' first or pass RRD=path.rrd"; exit 1; }
-	$(VENV)/bin/rerun $(RRD)
+	$(PY) -m replication.viewer $(if $(WEB),--web) --port $(PORT) $(RRD)
+
+# Optional (not part of test): the web viewer in headless Chromium with software GL
+# (Debian's chromium, installed if missing), a screenshot, and a check it is not blank.
+CHECK_VIEWER_PNG ?= build/check-viewer.png
+check-viewer: $(STAMP)  ## optional: screenshot the web viewer on RRD in headless Chromium (build/check-viewer.png); fails if blank
+	@test -n "$(RRD)" || { echo "no recording: run 'make replicate' first or pass RRD=path.rrd"; exit 1; }
+	@command -v chromium >/dev/null 2>&1 || { \
+		echo "installing Debian's chromium"; \
+		SUDO=$$( [ "$$(id -u)" = 0 ] || echo sudo ); \
+		$$SUDO apt-get update -qq && \
+		DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -qq chromium; }
+	$(PY) tools/check_viewer.py $(RRD) --out $(CHECK_VIEWER_PNG)

@@ -1,0 +1,262 @@
+"""Looking at a recording: Rerun's native viewer, or its web viewer served on 127.0.0.1.
+
+``make view`` runs ``python -m replication.viewer``. With a display it starts the native
+viewer on the recording and its blueprint (``<name>.rbl`` beside ``<name>.rrd``). With
+``--web`` (``make view WEB=1``), or when there is no ``$DISPLAY``, it serves instead:
+
+* the recording and its blueprint over plain HTTP, from a small file server that serves
+  those two files and nothing else (:class:`FileServer`, on ``127.0.0.1``, CORS open so the
+  viewer page may fetch them);
+* Rerun's web viewer (``rerun --serve-web --bind 127.0.0.1``), told to load both URLs;
+
+and prints the page's URL (:attr:`WebViewer.url`). Forward the two ports over ssh to look
+from another machine. The ``rerun`` child dies with this process (a parent-death signal),
+so stopping it (Ctrl-C) leaves nothing running.
+"""
+
+from __future__ import annotations
+
+import argparse
+import http.server
+import importlib.util
+import os
+import re
+import shutil
+import signal
+import subprocess
+import sys
+import threading
+import time
+import urllib.parse
+from pathlib import Path
+
+from replication import lifetime, paths
+
+#: Where both servers listen.
+HOST = "127.0.0.1"
+#: The web viewer's default port (Rerun's own default).
+WEB_PORT = 9090
+#: How long to wait for ``rerun`` to report its web server, s.
+START_TIMEOUT = 60.0
+_HOSTING = re.compile(r"Hosting a web-viewer at (http://[^\s]+)")
+
+
+def rerun_executable() -> str:
+    """The ``rerun`` binary itself: the one ``rerun-sdk`` ships in ``rerun_cli`` (the venv's
+    ``bin/rerun`` is a Python wrapper that runs it as a grandchild, which a signal to the
+    wrapper would leave running), else ``$RERUN_CLI_PATH``, else ``rerun`` on ``PATH``."""
+    if os.environ.get("RERUN_CLI_PATH"):
+        return os.environ["RERUN_CLI_PATH"]
+    spec = importlib.util.find_spec("rerun_cli")
+    if spec is not None and spec.origin:
+        binary = Path(spec.origin).parent / "rerun"
+        if binary.is_file():
+            return str(binary)
+    return shutil.which("rerun") or "rerun"
+
+
+def blueprint_path(rrd: str | Path) -> Path:
+    """The blueprint file of a recording: the same stem, suffix ``.rbl``."""
+    return Path(rrd).with_suffix(".rbl")
+
+
+def default_recording() -> Path | None:
+    """The first recording (by name) under the results tree's ``recordings/``, if any."""
+    found = sorted(paths.recordings(create=False).glob("*.rrd"))
+    return found[0] if found else None
+
+
+class _Handler(http.server.BaseHTTPRequestHandler):
+    server: FileServer
+
+    def do_GET(self) -> None:  # noqa: N802 - the stdlib's name
+        self._send(body=True)
+
+    def do_HEAD(self) -> None:  # noqa: N802
+        self._send(body=False)
+
+    def do_OPTIONS(self) -> None:  # noqa: N802 - a CORS preflight
+        self.send_response(204)
+        self._cors()
+        self.end_headers()
+
+    def _cors(self) -> None:
+        self.send_header("Access-Control-Allow-Origin", "*")
+        self.send_header("Access-Control-Allow-Methods", "GET, HEAD, OPTIONS")
+        self.send_header("Access-Control-Allow-Headers", "*")
+
+    def _send(self, body: bool) -> None:
+        name = urllib.parse.unquote(urllib.parse.urlsplit(self.path).path.lstrip("/"))
+        path = self.server.files.get(name)
+        if path is None or not path.is_file():
+            self.send_error(404, "not served here")
+            return
+        data = path.read_bytes()  # recordings are a few MB
+        self.send_response(200)
+        self._cors()
+        self.send_header("Content-Type", "application/octet-stream")
+        self.send_header("Content-Length", str(len(data)))
+        self.send_header("Cache-Control", "no-store")
+        self.end_headers()
+        if body:
+            self.wfile.write(data)
+
+    def log_message(self, format: str, *args) -> None:  # noqa: A002 - quiet
+        pass
+
+
+class FileServer(http.server.ThreadingHTTPServer):
+    """Serves exactly the given files, by name, at ``http://127.0.0.1:<port>/<name>``."""
+
+    daemon_threads = True
+
+    def __init__(self, files: list[Path], host: str = HOST, port: int = 0):
+        super().__init__((host, port), _Handler)
+        self.files = {p.name: Path(p) for p in files}
+        self._thread = threading.Thread(target=self.serve_forever, name="rrd-files", daemon=True)
+        self._thread.start()
+
+    def url(self, path: Path) -> str:
+        host, port = self.server_address[:2]
+        return f"http://{host}:{port}/{urllib.parse.quote(path.name)}"
+
+    def stop(self) -> None:
+        self.shutdown()
+        self.server_close()
+        self._thread.join()
+
+
+class WebViewer:
+    """Rerun's web viewer on a recording (and its blueprint), served on ``127.0.0.1``.
+
+    A context manager: ``with WebViewer(rrd) as v: print(v.url)``. ``port`` 0 picks a free
+    port for the viewer page (the file server always picks one).
+    """
+
+    def __init__(self, rrd: str | Path, port: int = WEB_PORT, host: str = HOST):
+        self.rrd = Path(rrd)
+        if not self.rrd.is_file():
+            raise FileNotFoundError(f"no recording at {self.rrd}")
+        rbl = blueprint_path(self.rrd)
+        self.files = [self.rrd] + ([rbl] if rbl.is_file() else [])
+        self.host = host
+        self.port = int(port)
+        self.files_server: FileServer | None = None
+        self.process: subprocess.Popen | None = None
+        self.viewer_root: str | None = None
+        self.url: str | None = None
+        self._log: list[str] = []
+
+    def file_urls(self) -> list[str]:
+        """The HTTP URLs of the recording and its blueprint."""
+        assert self.files_server is not None, "not started"
+        return [self.files_server.url(p) for p in self.files]
+
+    def start(self) -> WebViewer:
+        self.files_server = FileServer(self.files, self.host)
+        urls = self.file_urls()
+        cmd = [
+            rerun_executable(),
+            "--serve-web",
+            "--bind",
+            self.host,
+            "--web-viewer-port",
+            str(self.port),
+            *urls,
+        ]
+        self.process = subprocess.Popen(
+            cmd,
+            stdin=subprocess.DEVNULL,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+            preexec_fn=lifetime.set_parent_death_signal,
+        )
+        found = threading.Event()
+
+        def read(stream) -> None:
+            for line in stream:
+                self._log.append(line.rstrip())
+                m = _HOSTING.search(re.sub(r"\x1b\[[0-9;]*m", "", line))
+                if m and not found.is_set():
+                    self.viewer_root = m.group(1).rstrip("/")
+                    found.set()
+
+        threading.Thread(target=read, args=(self.process.stdout,), daemon=True).start()
+        deadline = time.monotonic() + START_TIMEOUT
+        while not found.wait(0.1):
+            if self.process.poll() is not None or time.monotonic() > deadline:
+                self.stop()
+                raise RuntimeError("rerun did not start its web viewer:\n" + "\n".join(self._log))
+        query = urllib.parse.urlencode([("url", u) for u in urls])
+        self.url = f"{self.viewer_root}/?{query}"
+        return self
+
+    def stop(self) -> None:
+        """Stops the ``rerun`` child (and waits for it) and the file server."""
+        if self.process is not None and self.process.poll() is None:
+            self.process.terminate()
+            try:
+                self.process.wait(10)
+            except subprocess.TimeoutExpired:
+                self.process.kill()
+                self.process.wait()
+        if self.files_server is not None:
+            self.files_server.stop()
+            self.files_server = None
+
+    def __enter__(self) -> WebViewer:
+        return self.start()
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
+
+
+def native(rrd: Path) -> int:
+    """Runs the native viewer on the recording and its blueprint; its exit code."""
+    rbl = blueprint_path(rrd)
+    cmd = [rerun_executable(), str(rrd), *([str(rbl)] if rbl.is_file() else [])]
+    return subprocess.call(cmd)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(
+        prog="python -m replication.viewer",
+        description="Open a recording in Rerun's viewer: native with a display, else (or "
+        "with --web) the web viewer served on 127.0.0.1.",
+    )
+    parser.add_argument("rrd", nargs="?", help="the recording (default: the first in results)")
+    parser.add_argument("--web", action="store_true", help="serve the web viewer")
+    parser.add_argument("--port", type=int, default=WEB_PORT, help="the web viewer's port")
+    args = parser.parse_args(argv)
+    rrd = Path(args.rrd) if args.rrd else default_recording()
+    if rrd is None:
+        parser.error("no recording: run 'make replicate' first or pass RRD=path.rrd")
+    if not rrd.is_file():
+        parser.error(f"no recording at {rrd}")
+    if not (args.web or os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+        print("no display: serving the web viewer instead (make view WEB=1)")
+        args.web = True
+    if not args.web:
+        return native(rrd)
+    stop = threading.Event()
+    previous = signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    try:
+        with WebViewer(rrd, port=args.port) as v:
+            print(f"serving {', '.join(str(p) for p in v.files)}")
+            print(f"open {v.url}", flush=True)
+            print("(Ctrl-C stops it; from another machine forward both ports with ssh -L)")
+            try:
+                while not stop.wait(0.5):
+                    if v.process is not None and v.process.poll() is not None:
+                        print("rerun exited:\n" + "\n".join(v._log[-20:]), file=sys.stderr)
+                        return 1
+            except KeyboardInterrupt:
+                pass
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
