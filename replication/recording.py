@@ -269,9 +269,7 @@ class Recording:
             rr.LineStrips3D(
                 [[[0.0, 0.0, 0.0], [k * r * math.sin(a), 0.0, r * math.cos(a)]] for k in (1, -1)],
                 colors=[LIMIT_COLOR, LIMIT_COLOR],
-                radii=[0.002, 0.002],
-                labels=[f"+{limit:.3g}°", f"-{limit:.3g}°"],
-                show_labels=True,
+                radii=[0.002, 0.002],  # unlabelled: a label sits on the chassis
             ),
             static=True,
         )
@@ -505,7 +503,7 @@ class Recording:
         robot = rrb.Spatial3DView(
             origin="/",
             contents=[f"+ /{ent}/robot/**", f"+ /{ent}/limits", f"+ /{ent}/floor"],
-            name=f"{label}: robot (eye follows the chassis)",
+            name=f"{label}: robot, red lines at ±{info['limit']:.3g}° (eye follows the chassis)",
             eye_controls=rrb.EyeControls3D(
                 position=start + np.asarray(EYE_OFFSET),
                 look_target=start,
