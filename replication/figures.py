@@ -507,11 +507,13 @@ def rewards_grid(
             ax.set_ylabel(f"{r}\nRewards" if j == 0 else "", fontsize=8)
     show_tick_labels_of_every_column(axes)
     fig.suptitle(title + (f" ({moving_average}-episode moving average)" if moving_average else ""))
+    height = fig.get_figheight()  # the title's and the legend's room in inches, however tall
+    top = 1 - 0.45 / height
     if moving_average is None:
         _raw_legend(fig, "0.3", window)
-        fig.tight_layout(rect=(0, 0.04, 1, 1))
+        fig.tight_layout(rect=(0, 0.35 / height, 1, top))
     else:
-        fig.tight_layout()
+        fig.tight_layout(rect=(0, 0, 1, top))
     return fig, pd.concat(summaries, ignore_index=True), pd.concat(seeds, ignore_index=True)
 
 

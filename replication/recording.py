@@ -66,6 +66,11 @@ FLOOR_MARGIN = 0.5
 LIMIT_LINE_LENGTH = 0.3
 #: The 3D eye's offset from the robot's first chassis position (side view from -y), m.
 EYE_OFFSET = (0.45, -1.0, 0.3)
+#: Half sizes of the invisible box the eye tracks (``<policy>/limits/view``, moving with the
+#: axle), m. Rerun's viewer puts a tracking eye at 1.5 bounding-sphere radii of the tracked
+#: entity (``re_view_spatial/src/eye.rs``, ``handle_tracking_entity``): tracking the 0.1 m
+#: chassis itself put the eye inside it. This box sets the distance to about 1.2 m.
+VIEW_HALF_SIZES = (0.5, 0.5, 0.35)
 LIMIT_COLOR = (220, 50, 47)
 _COLORS = {"chassis": (51, 115, 204), "left_wheel": (31, 31, 31), "right_wheel": (31, 31, 31)}
 _SCALARS = (
@@ -271,6 +276,15 @@ class Recording:
                 colors=[LIMIT_COLOR, LIMIT_COLOR],
                 radii=[0.002, 0.002],  # unlabelled: a label sits on the chassis
             ),
+            static=True,
+        )
+        hx, hy, hz = VIEW_HALF_SIZES
+        corners = [
+            [sx * hx, sy * hy, hz + sz * hz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)
+        ]
+        self.rec.log(  # what the eye tracks: points too small to see, spanning a view
+            f"{ent}/limits/view",
+            rr.Points3D(corners, radii=[1e-4] * len(corners), colors=[(0, 0, 0, 0)] * len(corners)),
             static=True,
         )
         self._policies[ent] = {"limit": limit, "q": False, "camera": False, "bounds": None}
@@ -502,13 +516,13 @@ class Recording:
         start = np.asarray(info.get("start", (0.0, 0.0, 0.1)), dtype=np.float64)
         robot = rrb.Spatial3DView(
             origin="/",
-            contents=[f"+ /{ent}/robot/**", f"+ /{ent}/limits", f"+ /{ent}/floor"],
+            contents=[f"+ /{ent}/robot/**", f"+ /{ent}/limits/**", f"+ /{ent}/floor"],
             name=f"{label}: robot, red lines at ±{info['limit']:.3g}° (eye follows the chassis)",
             eye_controls=rrb.EyeControls3D(
                 position=start + np.asarray(EYE_OFFSET),
                 look_target=start,
                 eye_up=[0.0, 0.0, 1.0],
-                tracking_entity=f"/{ent}/robot/chassis",
+                tracking_entity=f"/{ent}/limits/view",
             ),
             line_grid=rrb.LineGrid3D(
                 visible=True, spacing=0.1, color=[110, 110, 110, 255], stroke_width=1.0

@@ -290,3 +290,19 @@ def test_labels_spell_degrees_with_the_sign():
     assert figures.display_label("true pitch, 5 deg") == "true pitch, 5°"
     assert figures.display_label("1 deg initial tilt") == "1° initial tilt"
     assert figures.display_label("10 N m") == "10 N m"
+
+
+def test_rewards_grid_title_clears_the_top_panels_however_tall():
+    base = _table(alphas=(0.7,), n_seeds=2, episodes=20)
+    parts = [base.assign(learner=f"L{i}", variant=f"v{j}") for i in range(2) for j in range(9)]
+    for window in (None, 10):
+        fig, *_ = figures.rewards_grid(
+            pd.concat(parts), row="learner", col="variant", moving_average=window
+        )
+        fig.canvas.draw()
+        renderer = fig.canvas.get_renderer()
+        title = fig._suptitle.get_window_extent(renderer)
+        for ax in fig.axes:
+            if ax.get_visible() and ax.get_title():
+                assert not title.overlaps(ax.title.get_window_extent(renderer)), window
+        plt.close(fig)

@@ -80,14 +80,14 @@ def test_blueprint_is_also_inside_the_recording(recorded):
     assert "Blueprint" in proc.stdout  # a blueprint store beside the recording's own
 
 
-def _static(path, entity, field):
-    """The last static value of a ``Boxes3D`` component."""
+def _static(path, entity, field, archetype="Boxes3D"):
+    """The last static value of a component (of ``Boxes3D`` unless told)."""
     from rerun.chunk import RrdReader
 
     values = []
     for chunk in RrdReader(str(path)).stream().filter(content=entity):
         batch = chunk.to_record_batch()
-        name = f"Boxes3D:{field}"
+        name = f"{archetype}:{field}"
         if chunk.entity_path == entity and name in batch.schema.names:
             values += [v for v in batch.column(batch.schema.names.index(name)).to_pylist() if v]
     return values[-1]
@@ -113,9 +113,13 @@ def test_blueprint_a_tab_per_policy_then_the_learning_curves(recorded):
     # The 3D view shows that policy's robot, limits and floor only (no camera image, which
     # without a pinhole would put a warning on the view), the eye following its chassis.
     (robot,) = [v for v in _views(pid) if isinstance(v, rrb.Spatial3DView)]
-    assert robot.contents == ["+ /PID/robot/**", "+ /PID/limits", "+ /PID/floor"]
+    assert robot.contents == ["+ /PID/robot/**", "+ /PID/limits/**", "+ /PID/floor"]
     eye = robot.properties["EyeControls3D"]
-    assert str(eye.tracking_entity.as_arrow_array()[0]) == "/PID/robot/chassis"
+    # The eye tracks a view-sized box moving with the axle (tracking the chassis itself
+    # puts Rerun's eye at 1.5 chassis radii: inside the robot).
+    assert str(eye.tracking_entity.as_arrow_array()[0]) == "/PID/limits/view"
+    corners = np.array(_static(recorded["path"], "/PID/limits/view", "positions", "Points3D"))
+    assert np.ptp(corners, axis=0) == pytest.approx(2 * np.array(recording.VIEW_HALF_SIZES))
     # Frames were logged for the PID (camera_every=30): a 2D view of them.
     (camera,) = [v for v in _views(pid) if isinstance(v, rrb.Spatial2DView)]
     assert str(camera.origin) == "/PID/camera"

@@ -379,6 +379,12 @@ def test_the_physics_floor_counts_the_runs_computed_in_this_pipeline_run(tmp_pat
         "wall/floor: 1.50"
     )
     assert provenance.floor({"started_unix": 50.0}) is None  # no B measured: no line
+    cached = provenance.floor({"bare_step_us": 4.0, "started_unix": 500.0}, wall_s=3.0, root=root)
+    assert (cached["physics_steps"], cached["runs"]) == (0, 0)  # every run from the cache
+    assert provenance.floor_line(cached) == (
+        "physics floor: none (every run was cached: this pipeline run computed no physics; "
+        "wall 3 s)"
+    )
     md = tmp_path / "REPORT.md"
     md.write_text("## Provenance\n\n- physics floor: 1 s (old); wall/floor: 9.00\n- packages: x\n")
     assert report.update_floor(fl, md)

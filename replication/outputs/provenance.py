@@ -185,7 +185,13 @@ def floor(log: Mapping[str, Any], wall_s: float | None = None, root=None) -> dic
 
 
 def floor_line(fl: Mapping[str, Any]) -> str:
-    """``physics floor: F s (N physics steps x B us per bare step / W workers); wall/floor: R``."""
+    """``physics floor: F s (N physics steps x B us per bare step / W workers); wall/floor: R``,
+    or, when this pipeline run computed no run (every run cached), a line that says so."""
+    if not fl["physics_steps"]:
+        return (
+            "physics floor: none (every run was cached: this pipeline run computed no "
+            f"physics; wall {fl['wall_s']:.0f} s)"
+        )
     return (
         f"physics floor: {fl['floor_s']:.0f} s ({fl['physics_steps']:,} physics steps × "
         f"{fl['bare_step_us']:.2f} µs per bare step ÷ {fl['workers']} workers); "
