@@ -517,7 +517,7 @@ class Recording:
         robot = rrb.Spatial3DView(
             origin="/",
             contents=[f"+ /{ent}/robot/**", f"+ /{ent}/limits/**", f"+ /{ent}/floor"],
-            name=f"{label}: robot, red lines at ±{info['limit']:.3g}° (eye follows the chassis)",
+            name=f"{label}: robot, red lines at ±{info['limit']:.3g}° (eye follows the robot)",
             eye_controls=rrb.EyeControls3D(
                 position=start + np.asarray(EYE_OFFSET),
                 look_target=start,

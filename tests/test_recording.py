@@ -111,7 +111,7 @@ def test_blueprint_a_tab_per_policy_then_the_learning_curves(recorded):
     ]
     pid, q_table, curves = root.contents
     # The 3D view shows that policy's robot, limits and floor only (no camera image, which
-    # without a pinhole would put a warning on the view), the eye following its chassis.
+    # without a pinhole would put a warning on the view), the eye following the robot.
     (robot,) = [v for v in _views(pid) if isinstance(v, rrb.Spatial3DView)]
     assert robot.contents == ["+ /PID/robot/**", "+ /PID/limits/**", "+ /PID/floor"]
     eye = robot.properties["EyeControls3D"]
