@@ -42,17 +42,7 @@ render_height: int = 480  # Fig. 2 render height, pixels
 # %%
 from replication import figures, parameters, scenarios
 
-globals().update(  # the checked values (list parameters given as text parsed)
-    parameters.check(
-        globals(),
-        scenario=scenario,
-        seeds=seeds,
-        episodes=episodes,
-        iterations=iterations,
-        render_width=render_width,
-        render_height=render_height,
-    )
-)
+globals().update(parameters.check(globals()))  # the declared parameters, checked; list texts parsed
 sc = scenarios.get(scenario, max_iterations=iterations)
 sc
 

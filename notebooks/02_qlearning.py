@@ -48,20 +48,7 @@ from replication.analysis import measures
 from replication.paper import experiments, settings
 from replication.runs import sweep
 
-globals().update(  # the checked values (list parameters given as text parsed)
-    parameters.check(
-        globals(),
-        scenario=scenario,
-        seeds=seeds,
-        episodes=episodes,
-        iterations=iterations,
-        alphas=alphas,
-        gamma=gamma,
-        moving_average=moving_average,
-        recorded_count=recorded_count,
-        written_maximum_iterations=written_maximum_iterations,
-    )
-)
+globals().update(parameters.check(globals()))  # the declared parameters, checked; list texts parsed
 setting = settings.FIG4_QLEARNING.but(alphas=tuple(alphas), gamma=gamma)
 
 # %% [markdown]

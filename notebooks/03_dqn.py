@@ -54,23 +54,7 @@ from replication.analysis import measures
 from replication.paper import experiments, settings
 from replication.runs import sweep
 
-globals().update(  # the checked values (list parameters given as text parsed)
-    parameters.check(
-        globals(),
-        scenario=scenario,
-        seeds=seeds,
-        episodes=episodes,
-        iterations=iterations,
-        run1_hidden=run1_hidden,
-        run1_gamma=run1_gamma,
-        run1_alphas=run1_alphas,
-        run2_hidden=run2_hidden,
-        run2_gamma=run2_gamma,
-        run2_alphas=run2_alphas,
-        moving_average=moving_average,
-        recorded_count=recorded_count,
-    )
-)
+globals().update(parameters.check(globals()))  # the declared parameters, checked; list texts parsed
 runs = {
     "run1": settings.DQN_RUN1.but(
         hidden=tuple(run1_hidden), gamma=run1_gamma, alphas=tuple(run1_alphas)

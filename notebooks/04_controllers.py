@@ -52,20 +52,7 @@ report_scenarios: list = ["paper", "original-code", "learnable"]  # rolled out f
 from replication import env, figures, files, parameters, paths, recording
 from replication.paper import experiments, settings
 
-globals().update(  # the checked values (list parameters given as text parsed)
-    parameters.check(
-        globals(),
-        scenario=scenario,
-        seeds=seeds,
-        episodes=episodes,
-        iterations=iterations,
-        include_dqn=include_dqn,
-        recorded_count=recorded_count,
-        camera_every=camera_every,
-        compare_scenario=compare_scenario,
-        report_scenarios=report_scenarios,
-    )
-)
+globals().update(parameters.check(globals()))  # the declared parameters, checked; list texts parsed
 stem = settings.FIG8_DQN.stem
 
 # %% [markdown]

@@ -48,19 +48,7 @@ from replication import figures, files, parameters, paths, recording, scenarios
 from replication.analysis import measures
 from replication.paper import experiments
 
-globals().update(  # the checked values (list parameters given as text parsed)
-    parameters.check(
-        globals(),
-        scenario=scenario,
-        seeds=seeds,
-        episodes=episodes,
-        iterations=iterations,
-        compared_scenarios=compared_scenarios,
-        ablation_bases=ablation_bases,
-        moving_average=moving_average,
-        recorded_count=recorded_count,
-    )
-)
+globals().update(parameters.check(globals()))  # the declared parameters, checked; list texts parsed
 {base: scenarios.ABLATIONS[base] for base in ablation_bases}
 
 # %% [markdown]

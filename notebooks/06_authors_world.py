@@ -52,18 +52,7 @@ import pandas as pd
 from replication import authors, evidence, figures, files, parameters, paths
 from replication.paper import experiments, match
 
-globals().update(  # the checked values (list parameters given as text parsed)
-    parameters.check(
-        globals(),
-        scenario=scenario,
-        seeds=seeds,
-        episodes=episodes,
-        iterations=iterations,
-        compared_scenarios=compared_scenarios,
-        ablation_bases=ablation_bases,
-        drawn_episodes=drawn_episodes,
-    )
-)
+globals().update(parameters.check(globals()))  # the declared parameters, checked; list texts parsed
 authors.SOURCE
 
 # %% [markdown]

@@ -53,18 +53,7 @@ from replication.outputs import provenance, report
 from replication.paper import experiments, match, verdicts
 from replication.runs import store, sweep
 
-globals().update(  # the checked values (list parameters given as text parsed)
-    parameters.check(
-        globals(),
-        scenario=scenario,
-        seeds=seeds,
-        episodes=episodes,
-        iterations=iterations,
-        claim_scenarios=claim_scenarios,
-        ablation_bases=ablation_bases,
-        min_seed_count=min_seed_count,
-    )
-)
+globals().update(parameters.check(globals()))  # the declared parameters, checked; list texts parsed
 measured_in = claim_scenarios if scenario in claim_scenarios else [scenario, *claim_scenarios]
 
 # %% [markdown]

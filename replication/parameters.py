@@ -1,8 +1,9 @@
 """Notebook (and pipeline) parameters: each checked by a rule its name selects.
 
-Every notebook's cell after ``parameters`` calls :func:`check` with all of its
-parameters, so a bad value fails at the top, naming the parameter, its value and what is
-allowed (:class:`~replication.validation.ParameterError`)::
+Every notebook's cell after ``parameters`` calls ``check(globals())``, which checks each
+parameter the cell declares (``name: type = value``), so a bad value fails at the top,
+naming the parameter, its value and what is allowed
+(:class:`~replication.validation.ParameterError`); by keyword::
 
     parameters.check(scenario="learnable", seeds=[0, 1], alphas=[0.7, 1.5])
     # ParameterError: parameter 'alphas' is [0.7, 1.5]; allowed: a non-empty list, each
@@ -135,13 +136,24 @@ def check(namespace: Mapping[str, Any] | None = None, /, **params: Any) -> dict[
 
     Args:
         namespace: the notebook's ``globals()``: then a parameter papermill injected that is
-            not among ``params`` (the notebook's declared parameters) is refused.
+            not among the declared ones is refused. With no ``params``, the declared
+            parameters are the namespace's annotated names (the ``parameters`` cell's
+            ``name: type = value`` lines, in ``__annotations__``), with their current values.
         **params: every declared parameter of the notebook, by name.
 
     Raises:
         ParameterError: naming the first bad parameter, its value and what is allowed, or
-            the unknown names and the declared ones.
+            the unknown names and the declared ones; or, given a namespace and no
+            ``params``, that the namespace declares none.
     """
+    if namespace is not None and not params:
+        declared = namespace.get("__annotations__") or {}
+        if not declared:
+            raise ParameterError(
+                "no declared parameters: the parameters cell declares each one as "
+                "'name: type = value'"
+            )
+        params = {name: namespace[name] for name in declared}
     if namespace is not None:
         extra = sorted(set(injected(namespace)) - set(params))
         if extra:

@@ -268,6 +268,19 @@ def test_list_parameters_accept_json_or_yaml_text():
     assert parameters.check({"In": ["x = 1"]}, seeds=[0]) == {"seeds": [0]}  # no papermill cell
 
 
+def test_a_notebook_namespace_declares_its_parameters_by_annotation():
+    """``check(globals())``: the parameters cell's annotated names, their current values."""
+    ns = {"__annotations__": {"seeds": list, "episodes": int}, "seeds": "[0, 2]", "episodes": 5}
+    ns["In"] = ["seeds: list = [0]\nepisodes: int = 5\n", "# Parameters\nseeds = '[0, 2]'\n"]
+    assert parameters.check(ns) == {"seeds": [0, 2], "episodes": 5}
+    with pytest.raises(ParameterError, match=r"parameter 'episodes' is 0"):
+        parameters.check({**ns, "episodes": 0})
+    with pytest.raises(ParameterError, match=r"alpah"):  # injected but not declared
+        parameters.check({**ns, "In": ["# Parameters\nalpah = 0.5\n"]})
+    with pytest.raises(ParameterError, match=r"no declared parameters"):
+        parameters.check({"seeds": [0]})
+
+
 # --- environment variables ----------------------------------------------------------------
 @pytest.mark.parametrize("value", ["abc", "0", "-1", "1.5", " 2x"])
 def test_bad_replication_workers_is_refused(monkeypatch, value):
