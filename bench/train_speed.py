@@ -5,12 +5,14 @@ Prints iterations/s of
       replays, per learner, the very episodes that learner's training ran (same start
       states, same servo targets, every run of a batch), so both sides simulate the
       same physics,
-  (b) Q-learning training (one run, ``train.run``),
+  (b) Q-learning training (one run, ``train.run``), with the C episode loops
+      (:mod:`replication.kernel`) and, beside it, (b') with the Python loops,
   (c) DQN training with the authors' recipe, 5 seeds batched (``train.run_batch``),
   (d) DQN training with the standard options (target network, Huber, 20 updates per
       episode), 5 seeds batched,
   (e) Stable-Baselines3's DQN on the Gymnasium adapter of the same scenario (the peer),
-and the ratios (b)/(a), (c)/(a), (d)/(a), (c)/(e), (d)/(e). Rounds are interleaved and
+and the ratios (b)/(a), (b')/(a), (c)/(a), (d)/(a), (c)/(e), (d)/(e). (c) and (d) run the C
+loops too where they apply (no per-step updates). Rounds are interleaved and
 the median of each is reported, because the machine is shared and noisy.
 
     .venv/bin/python bench/train_speed.py --scenario learnable --episodes 1500 --rounds 3
@@ -28,7 +30,7 @@ import time
 
 import mujoco
 
-from replication import env, scenarios, train
+from replication import env, kernel, scenarios, train
 from replication.agents import STANDARD_DQN, make_config
 
 SEEDS = (0, 1, 2, 3, 4)
@@ -146,7 +148,7 @@ def main() -> None:
         "dqn": _runs(make_config("dqn", **dqn), sc, a.episodes, SEEDS),
         "dqn_std": _runs(make_config("dqn", **dqn, **STANDARD_DQN), sc, a.episodes, SEEDS),
     }
-    keys = ("q", "bare_q", "dqn", "bare_dqn", "dqn_std", "bare_dqn_std", "sb3")
+    keys = ("q", "q_py", "bare_q", "dqn", "bare_dqn", "dqn_std", "bare_dqn_std", "sb3")
     res: dict[str, list[float]] = {k: [] for k in keys}
     lengths: dict[str, float] = {}
     recs = {k: record(runs) for k, runs in learners.items()}
@@ -155,6 +157,9 @@ def main() -> None:
             speed, lengths[k] = trained(runs, recs[k])
             res[k].append(speed)
             res["bare_" + k].append(bare(recs[k]))
+            if k == "q":
+                with kernel.disabled():
+                    res["q_py"].append(trained(runs, recs[k])[0])
         res["sb3"].append(sb3(a.scenario, a.sb3_steps))
         print(
             f"round {r + 1}/{a.rounds}: " + ", ".join(f"{k} {v[-1]:,.0f}" for k, v in res.items()),
@@ -165,6 +170,7 @@ def main() -> None:
     print(f"{'loop':<46}{'iterations/s':>14}{'mean ep. length':>18}")
     labels = {
         "q": "(b) Q-learning training (1 run)",
+        "q_py": "(b') the same, Python loops",
         "bare_q": "    (a) bare mj_step, same physics",
         "dqn": "(c) DQN, authors' recipe, 5 seeds batched",
         "bare_dqn": "    (a) bare mj_step, same physics",
@@ -181,7 +187,10 @@ def main() -> None:
         r = [x / y for x, y in zip(res[num], res[den], strict=True)]
         return f"{statistics.median(r):.2f} (rounds {min(r):.2f}-{max(r):.2f})"
 
-    print(f"\n(b)/(a) = {ratio('q', 'bare_q')}   goal >= 0.8")
+    loops = "on" if kernel.get() else "off (no C compiler: (b) ran the Python loops too)"
+    print(f"\nC episode loops: {loops}")
+    print(f"(b)/(a) = {ratio('q', 'bare_q')}   goal >= 0.8")
+    print(f"(b')/(a) = {ratio('q_py', 'bare_q')}   (the Python loops)")
     print(f"(c)/(a) = {ratio('dqn', 'bare_dqn')}   goal >= 0.5 where episodes are long")
     print(f"(d)/(a) = {ratio('dqn_std', 'bare_dqn_std')}   goal >= 0.3")
     print(f"(c)/(e) = {ratio('dqn', 'sb3')}   goal >= 20")

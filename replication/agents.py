@@ -33,6 +33,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from replication import kernel
 from replication.env import PAPER_ACTIONS
 from replication.validation import (
     ALPHA,
@@ -315,8 +316,30 @@ class QLearningAgent:
         scaled reading (truncation and floor agree once negatives are clamped to bin 0).
         """
         if self.disc.n_rate == 1 and self.cfg.update_rule == "watkins":
+            if kernel.applies(e):
+                return self._episode_c(e, episode, episodes)
             return self._episode_pitch_only(e, episode, episodes)
         return self._episode_general(e, episode, episodes)
+
+    def _episode_c(self, e, episode: int, episodes: int):
+        """:meth:`_episode_pitch_only` in C (:mod:`replication.kernel`): the same draws,
+        physics and updates, on array copies of the tables."""
+        cfg, disc = self.cfg, self.disc
+        x = e.reset_reading()
+        ep = kernel.episode(e, cfg.actions)
+        ex = cfg.exploration
+        ep.eps = ex.episode_start(episode, episodes, self.epsilon)
+        ep.shrink = ex.per_random_action
+        q = np.array(self.q, dtype=np.float64)
+        pi = np.array(self.pi, dtype=np.int64)
+        ep.q, ep.pi = q.ctypes.data, pi.ctypes.data
+        ep.n_actions, ep.top = len(cfg.actions), disc.n_pitch - 1
+        ep.alpha, ep.gamma, ep.lo, ep.inv_w = cfg.alpha, cfg.gamma, disc.lo, disc.inv_width
+        ep.target, ep.penalty = self.target, cfg.penalty
+        ep.x, ep.s = x, disc.pitch_bin(x)
+        kernel.run(e, ep, kernel.get().q_episode, self.rng, len(cfg.actions), RANDOM_CHUNK)
+        self.q, self.pi, self.epsilon = q.tolist(), pi.tolist(), ep.eps
+        return ep.length, ep.status == 1, ep.status == 2
 
     def _episode_pitch_only(self, e, episode: int, episodes: int) -> tuple[int, bool, bool]:
         """:meth:`run_episode` for the paper's state (pitch bins) and Watkins' rule."""
@@ -1083,6 +1106,8 @@ class DQNAgent:
         cfg = self.cfg
         if episode == 0 and cfg.prefill:
             self.prefill(e)
+        if not cfg.updates_per_step and kernel.applies(e):
+            return self._simulate_c(e, episode, episodes)
         n = e.scenario.max_iterations
         explore = RandomActions.for_episode(cfg, self.rng, self.epsilon, episode, episodes)
         pick = explore.pick
@@ -1111,6 +1136,27 @@ class DQNAgent:
                 break
         self.epsilon = explore.epsilon
         return length, terminated, truncated
+
+    def _simulate_c(self, e, episode: int, episodes: int):
+        """:meth:`simulate` in C (:mod:`replication.kernel`) for a recipe without
+        per-step updates: the same draws, physics and replay memory."""
+        cfg, m = self.cfg, self.memory
+        x = e.reset_reading()
+        ep = kernel.episode(e, cfg.actions)
+        ex = cfg.exploration
+        ep.eps = ex.episode_start(episode, episodes, self.epsilon)
+        ep.shrink = ex.per_random_action
+        cuts = np.array(self.cuts, dtype=np.float64)
+        acts = np.array(self.acts, dtype=np.int64)
+        ep.cuts, ep.acts, ep.n_cuts = cuts.ctypes.data, acts.ctypes.data, len(cuts)
+        ep.target, ep.penalty = self.target, cfg.penalty
+        ep.ms, ep.mr, ep.ms2 = m.s.ctypes.data, m.r.ctypes.data, m.s2.ctypes.data
+        ep.ma, ep.mdone = m.a.ctypes.data, m.done.ctypes.data
+        ep.capacity, ep.pos, ep.size = m.capacity, m.pos, m.size
+        ep.x = x
+        kernel.run(e, ep, kernel.get().dqn_episode, self.rng, len(cfg.actions), RANDOM_CHUNK)
+        m.pos, m.size, self.epsilon = ep.pos, ep.size, ep.eps
+        return ep.length, ep.status == 1, ep.status == 2
 
     def end_episode(self, episode: int) -> None:
         """``updates_per_episode`` updates, then the target network's copy when due."""

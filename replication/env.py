@@ -475,6 +475,22 @@ class BalanceEnvironment(control.Environment):
         )
         physics.world = task.world = self.world
         self.advance = self._make_stepwise_advance() if self.world else self._make_advance()
+        self._built_advance = self.advance
+
+    def c_iterations(self) -> bool:
+        """True if an iteration here is ``control_period`` plain ``mj_step`` calls at one
+        servo target, so that the learners' C loops (:mod:`replication.kernel`) can run
+        it: no stepwise world, no command hold, and :meth:`advance` not replaced (a
+        wrapper must see every iteration)."""
+        plain = self.world is None and not self.scenario.command_hold > 0.0
+        return (plain or self.world is not None) and self.advance is self._built_advance
+
+    def servo_target(self, v: float) -> float:
+        """The wheel servos' target for command ``v`` m/s: clipped, over the radius (as
+        :meth:`advance` computes it)."""
+        hi, lo = MAX_COMMAND, -MAX_COMMAND
+        v = hi if v > hi else (lo if v < lo else v)
+        return v / model.WHEEL_RADIUS
 
     # --- the allocation-free core -------------------------------------------------------
     def reset_reading(self) -> float:

@@ -17,6 +17,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
         "scenarios",
         "gazebo",
         "env",
+        "kernel",
         "agents",
         "train",
         "controllers",

@@ -62,6 +62,8 @@ def test_rewording_prose_in_scenarios_changes_no_key(old, new):
         ("env", "MAX_COMMAND = 200.0", "MAX_COMMAND = 100.0"),
         ("agents", "RANDOM_CHUNK = 64", "RANDOM_CHUNK = 32"),
         ("train", "torch.set_num_threads(1)", "torch.set_num_threads(2)"),
+        ("kernel.c", "if (e->size < e->capacity) e->size++;", "e->size++;"),
+        ("kernel", '"-ffp-contract=off", ', ""),
     ],
 )
 def test_changing_a_number_or_a_line_changes_every_key(module, old, new):
@@ -87,6 +89,13 @@ def _package_imports(source: str) -> set[str]:
 def test_the_hashed_modules_cover_what_they_import():
     """Every package module a hashed module imports is hashed too, or listed as unable
     to change a number: the list of what decides a run's numbers is complete."""
-    for name, text in cv.sources().items():
+    for name, text in cv.sources(c=()).items():
         missing = _package_imports(text) - set(cv.CODE_MODULES) - set(cv.NUMBER_NEUTRAL)
         assert not missing, f"{name} imports {missing}: hash them or list them as neutral"
+
+
+def test_rewording_a_comment_of_the_c_loops_changes_no_key():
+    texts = _edited("kernel.c", "/* epsilon-greedy's random side", "/* the random side")
+    assert cv.code_version(texts) == cv.CODE_VERSION
+    texts = _edited("kernel.c", "if (n) e->stepped = 1;", "if (n)  e->stepped = 1; // stepped")
+    assert cv.code_version(texts) == cv.CODE_VERSION

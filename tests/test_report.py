@@ -396,6 +396,23 @@ def test_bare_step_timing_is_a_few_microseconds():
     assert 0.1 < b < 1000.0
 
 
+@pytest.mark.parametrize("scenario", ["learnable", "gazebo"])
+def test_the_bare_replay_is_the_physics_training_simulated(scenario):
+    e, episodes, zero = provenance.recorded_physics(scenario, 3000)
+    assert zero == (scenario == "gazebo")
+    assert len(episodes) >= 3
+    # each replayed episode ends where training's did, bit for bit
+    for start, targets, end in episodes[:3]:
+        assert targets
+        provenance.replay(e, [(start, targets, end)], zero)
+        assert np.array_equal(e.physics.data.qpos, end)
+    # without the velocity reset the replay would be other physics
+    if zero:
+        start, targets, end = episodes[0]
+        provenance.replay(e, [(start, targets, end)], False)
+        assert not np.array_equal(e.physics.data.qpos, end)
+
+
 def test_provenance_calls_a_change_to_results_no_uncommitted_change(tmp_path, monkeypatch):
     # A throwaway repository: one committed file of code and one under results/.
     def git(*args):

@@ -17,11 +17,23 @@ from __future__ import annotations
 
 import ast
 import hashlib
+import re
 from collections.abc import Mapping
 from pathlib import Path
 
 #: The package modules whose code decides what a run computes (physics, task, learners, loop).
-CODE_MODULES: tuple[str, ...] = ("model", "scenarios", "gazebo", "env", "agents", "train")
+CODE_MODULES: tuple[str, ...] = (
+    "model",
+    "scenarios",
+    "gazebo",
+    "env",
+    "kernel",
+    "agents",
+    "train",
+)
+#: C sources of the package that decide a run's numbers (the learners' C loops), hashed
+#: as text without their comments.
+C_SOURCES: tuple[str, ...] = ("kernel.c",)
 #: Package modules imported by :data:`CODE_MODULES` that cannot change a run's numbers.
 NUMBER_NEUTRAL: tuple[str, ...] = ("validation",)
 #: Keyword arguments whose string values are prose (a scenario's one-line description).
@@ -62,9 +74,19 @@ def behaviour(source: str) -> str:
     return ast.dump(tree, annotate_fields=False, include_attributes=False)
 
 
-def sources(names: tuple[str, ...] = CODE_MODULES) -> dict[str, str]:
-    """The source text of each named package module (``replication/<name>.py``)."""
-    return {name: (_PACKAGE / f"{name}.py").read_text() for name in names}
+def sources(
+    names: tuple[str, ...] = CODE_MODULES, c: tuple[str, ...] = C_SOURCES
+) -> dict[str, str]:
+    """The source text of each named package module (``replication/<name>.py``) and of
+    each C source (``replication/<file>.c``, keyed by its file name)."""
+    out = {name: (_PACKAGE / f"{name}.py").read_text() for name in names}
+    return out | {name: (_PACKAGE / name).read_text() for name in c}
+
+
+def c_behaviour(source: str) -> str:
+    """A C source without its comments and with its whitespace runs made one space."""
+    code = re.sub(r"/\*.*?\*/|//[^\n]*", " ", source, flags=re.S)
+    return " ".join(code.split())
 
 
 def code_version(texts: Mapping[str, str]) -> str:
@@ -77,7 +99,8 @@ def code_version(texts: Mapping[str, str]) -> str:
     for name in sorted(texts):
         h.update(name.encode())
         h.update(b"\0")
-        h.update(behaviour(texts[name]).encode())
+        text = texts[name]
+        h.update((c_behaviour(text) if name.endswith(".c") else behaviour(text)).encode())
         h.update(b"\0")
     return h.hexdigest()[:16]
 
