@@ -325,18 +325,13 @@ class QLearningAgent:
         """:meth:`_episode_pitch_only` in C (:mod:`replication.kernel`): the same draws,
         physics and updates, on array copies of the tables."""
         cfg, disc = self.cfg, self.disc
-        x = e.reset_reading()
-        ep = kernel.episode(e, cfg.actions)
-        ex = cfg.exploration
-        ep.eps = ex.episode_start(episode, episodes, self.epsilon)
-        ep.shrink = ex.per_random_action
+        ep = kernel.start(e, cfg, self.epsilon, episode, episodes, self.target)
         q = np.array(self.q, dtype=np.float64)
         pi = np.array(self.pi, dtype=np.int64)
         ep.q, ep.pi = q.ctypes.data, pi.ctypes.data
         ep.n_actions, ep.top = len(cfg.actions), disc.n_pitch - 1
         ep.alpha, ep.gamma, ep.lo, ep.inv_w = cfg.alpha, cfg.gamma, disc.lo, disc.inv_width
-        ep.target, ep.penalty = self.target, cfg.penalty
-        ep.x, ep.s = x, disc.pitch_bin(x)
+        ep.s = disc.pitch_bin(ep.x)
         kernel.run(e, ep, kernel.get().q_episode, self.rng, len(cfg.actions), RANDOM_CHUNK)
         self.q, self.pi, self.epsilon = q.tolist(), pi.tolist(), ep.eps
         return ep.length, ep.status == 1, ep.status == 2
@@ -1141,19 +1136,13 @@ class DQNAgent:
         """:meth:`simulate` in C (:mod:`replication.kernel`) for a recipe without
         per-step updates: the same draws, physics and replay memory."""
         cfg, m = self.cfg, self.memory
-        x = e.reset_reading()
-        ep = kernel.episode(e, cfg.actions)
-        ex = cfg.exploration
-        ep.eps = ex.episode_start(episode, episodes, self.epsilon)
-        ep.shrink = ex.per_random_action
+        ep = kernel.start(e, cfg, self.epsilon, episode, episodes, self.target)
         cuts = np.array(self.cuts, dtype=np.float64)
         acts = np.array(self.acts, dtype=np.int64)
         ep.cuts, ep.acts, ep.n_cuts = cuts.ctypes.data, acts.ctypes.data, len(cuts)
-        ep.target, ep.penalty = self.target, cfg.penalty
         ep.ms, ep.mr, ep.ms2 = m.s.ctypes.data, m.r.ctypes.data, m.s2.ctypes.data
         ep.ma, ep.mdone = m.a.ctypes.data, m.done.ctypes.data
         ep.capacity, ep.pos, ep.size = m.capacity, m.pos, m.size
-        ep.x = x
         kernel.run(e, ep, kernel.get().dqn_episode, self.rng, len(cfg.actions), RANDOM_CHUNK)
         m.pos, m.size, self.epsilon = ep.pos, ep.size, ep.eps
         return ep.length, ep.status == 1, ep.status == 2

@@ -247,6 +247,20 @@ def episode(e, actions) -> Episode | None:
     return ep
 
 
+def start(e, cfg, epsilon: float, number: int, episodes: int, target: float) -> Episode:
+    """Resets ``e`` for episode ``number`` (0-based) of ``episodes`` and returns its
+    :class:`episode` with what both learners share filled in: the first reading, the
+    episode's starting epsilon (``cfg.exploration``'s schedule from the agent's current
+    ``epsilon``) and its shrink per random action, the penalty and its ``target``."""
+    x = e.reset_reading()
+    ep = episode(e, cfg.actions)
+    ex = cfg.exploration
+    ep.eps = ex.episode_start(number, episodes, epsilon)
+    ep.shrink, ep.x = ex.per_random_action, x
+    ep.target, ep.penalty = target, cfg.penalty
+    return ep
+
+
 def _draws(ep: Episode, w) -> None:
     """Hands the world's coming iteration lengths to ``ep``."""
     draws = np.asarray(w._draws, dtype=np.int64)
