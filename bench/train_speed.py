@@ -29,11 +29,15 @@ import statistics
 import time
 
 import mujoco
+import numpy as np
 
 from replication import env, kernel, scenarios, train
 from replication.agents import STANDARD_DQN, make_config
 
 SEEDS = (0, 1, 2, 3, 4)
+#: An episode's recorded start: all the next step depends on (the solver's warm start
+#: too), so that the bare replay is the training's physics bit for bit.
+STATE = mujoco.mjtState.mjSTATE_INTEGRATION
 
 
 class _Recorder:
@@ -64,7 +68,9 @@ class _Recorder:
         def reset_reading():
             r = reset()
             current.append([])
-            self.episodes.append((e.physics.get_state().copy(), current[-1]))
+            state = np.empty(mujoco.mj_stateSize(e.physics.model.ptr, STATE))
+            mujoco.mj_getState(e.physics.model.ptr, e.physics.data.ptr, state, STATE)
+            self.episodes.append((state, current[-1]))
             return r
 
         e.advance, e.reset_reading = advance, reset_reading
@@ -99,7 +105,7 @@ def bare(rec: _Recorder) -> float:
     n = 0
     t = time.perf_counter()
     for start, targets in rec.episodes:
-        e.physics.set_state(start)
+        mujoco.mj_setState(m, d, start, STATE)
         for c in targets:
             ctrl[0] = ctrl[1] = c
             step(m, d, nstep)

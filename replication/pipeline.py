@@ -50,6 +50,8 @@ NOTEBOOKS: tuple[str, ...] = (
     "06_authors_world",
     "07_report",
 )
+#: The notebook that writes REPORT.md (its floor line is finished once the pipeline ends).
+REPORT_NOTEBOOK = "07_report"
 #: The paper's settings (Section IV: 1500 episodes of at most 2000 iterations), 5 seeds.
 PAPER_SETTINGS: dict[str, Any] = {
     "scenario": "gazebo",
@@ -271,7 +273,7 @@ def run(
     log["total_s"] = time.perf_counter() - t0
     log["floor"] = provenance.floor(log, wall_s=log["total_s"])
     _write_log(log)
-    if "06_report" in names and log["floor"] is not None:
+    if REPORT_NOTEBOOK in names and log["floor"] is not None:
         report.update_floor(log["floor"])  # the report's line, with the final wall time
     return log
 
@@ -364,7 +366,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     finally:
         kill_kernels()
     total = time.perf_counter() - t0
-    print("\n" + where(report="06_report" in log["notebooks"]))
+    print("\n" + where(report=REPORT_NOTEBOOK in log["notebooks"]))
     print(f"total wall time: {total:.0f} s ({total / 60:.1f} min)")
     if log.get("floor") is not None:
         print(provenance.floor_line(log["floor"]))

@@ -429,3 +429,19 @@ def test_provenance_calls_a_change_to_results_no_uncommitted_change(tmp_path, mo
     assert not provenance.provenance()["git_commit"].endswith("(uncommitted changes)")
     (tmp_path / "code.py").write_text("x = 2\n")
     assert provenance.provenance()["git_commit"].endswith("(uncommitted changes)")
+
+
+def test_the_pipeline_finishes_the_reports_floor_line_when_it_ran_the_report(tmp_path, monkeypatch):
+    from replication import pipeline
+
+    assert pipeline.REPORT_NOTEBOOK == pipeline.NOTEBOOKS[-1]
+    monkeypatch.setenv(paths.RESULTS_ENV, str(tmp_path))
+    ran, finished = [], []
+    monkeypatch.setattr(pipeline, "execute", lambda name, settings, stream=True: ran.append(name))
+    monkeypatch.setattr(pipeline.provenance, "bare_step_us", lambda scenario: 4.0)
+    monkeypatch.setattr(pipeline.provenance, "floor", lambda log, wall_s: {"wall_s": wall_s})
+    monkeypatch.setattr(pipeline.report, "update_floor", lambda fl: finished.append(fl) or True)
+    pipeline.run(pipeline.PAPER_SETTINGS, only=[pipeline.REPORT_NOTEBOOK])
+    assert ran == [pipeline.REPORT_NOTEBOOK] and len(finished) == 1
+    pipeline.run(pipeline.PAPER_SETTINGS, only=[pipeline.NOTEBOOKS[0]])
+    assert len(finished) == 1  # without the report there is no line to finish
