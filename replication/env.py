@@ -478,10 +478,10 @@ class BalanceEnvironment(control.Environment):
         self._built_advance = self.advance
 
     def c_iterations(self) -> bool:
-        """True if an iteration here is ``control_period`` plain ``mj_step`` calls at one
-        servo target, so that the learners' C loops (:mod:`replication.kernel`) can run
-        it: no stepwise world, no command hold, and :meth:`advance` not replaced (a
-        wrapper must see every iteration)."""
+        """True if the learners' C loops (:mod:`replication.kernel`) can run this
+        environment's iterations: ``control_period`` plain ``mj_step`` calls at one servo
+        target (no command hold on simulated time) or a Gazebo world's iteration, and
+        :meth:`advance` not replaced (a wrapper must see every iteration)."""
         plain = self.world is None and not self.scenario.command_hold > 0.0
         return (plain or self.world is not None) and self.advance is self._built_advance
 

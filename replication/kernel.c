@@ -1,8 +1,9 @@
 /* The learners' episode loops in C: the same iterations as the Python loops of
- * replication/agents.py (QLearningAgent._episode_pitch_only, DQNAgent.simulate), for the
- * scenarios whose iteration is a fixed number of mj_step calls (no command hold, no
- * stepwise world). replication/kernel.py compiles and loads this file; the tests pin the
- * two paths bit-identical.
+ * replication/agents.py (QLearningAgent._episode_pitch_only, DQNAgent.simulate), for
+ * iterations of plain mj_step calls at one servo target (no command hold on simulated
+ * time) and for the authors' Gazebo world's iterations (replication/gazebo.py).
+ * replication/kernel.py compiles and loads this file; the tests pin the two paths
+ * bit-identical.
  *
  * One call runs iterations until the episode ends or the chunk of random numbers is used
  * up (k == chunk); Python then draws the next chunk from the agent's generator, exactly

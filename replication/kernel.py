@@ -1,7 +1,8 @@
-"""The learners' episode loops in C (``kernel.c``), for the scenarios whose iteration is a
-fixed number of ``mj_step`` calls.
+"""The learners' episode loops in C (``kernel.c``), for the scenarios whose iteration is
+plain ``mj_step`` calls at one servo target, and for the authors' Gazebo world
+(:class:`replication.gazebo.GazeboWorld`: velocity reset, drawn steps, the plugin's clock).
 
-Why: in those scenarios an iteration is one ``mj_step`` of about 4-9 us, and the Python
+Why: an iteration is one or a few ``mj_step`` calls of about 4-9 us each, and the Python
 loop around it (the exploration draw, the command, the reading, the update) costs 3-5 us
 more on this kind of machine (profiled: ``bench/train_speed.py`` and the issue-9 note);
 no rearrangement of the Python removes it. The C loop makes the same calls in the same
