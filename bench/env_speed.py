@@ -34,7 +34,8 @@ import types
 import mujoco
 import numpy as np
 
-from replication import env, gazebo, scenarios
+from replication import env
+from replication.world import gazebo, scenarios
 
 SEED = 0
 GAIN = 3.0  # the P controller, m/s per degree of pitch

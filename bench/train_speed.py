@@ -31,7 +31,8 @@ import time
 import mujoco
 import numpy as np
 
-from replication import env, kernel, scenarios, train
+from replication import env, kernel, train
+from replication.world import scenarios
 from replication.agents import STANDARD_DQN, make_config
 
 SEEDS = (0, 1, 2, 3, 4)

@@ -26,7 +26,7 @@
 # # 01 · The robot model (Figs. 1, 2, 3)
 #
 # Fig. 1, the block diagram of the model, and Fig. 3, the controller's feedback loop, are
-# drawn from the numbers the simulation uses (`replication.model`, the scenario). Fig. 2 is
+# drawn from the numbers the simulation uses (`replication.world.model`, the scenario). Fig. 2 is
 # an offscreen MuJoCo render of the robot in place of the paper's Gazebo picture.
 # Nothing here trains; `seeds` picks the initial tilt of the rendered pose, and
 # `episodes` is accepted (and checked) only so every notebook takes the same parameters.
@@ -40,7 +40,8 @@ render_width: int = 640  # Fig. 2 render width, pixels
 render_height: int = 480  # Fig. 2 render height, pixels
 
 # %%
-from replication import figures, parameters, scenarios
+from replication import figures, parameters
+from replication.world import scenarios
 
 globals().update(parameters.check(globals()))  # the declared parameters, checked; list texts parsed
 sc = scenarios.get(scenario, max_iterations=iterations)

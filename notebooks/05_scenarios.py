@@ -44,7 +44,8 @@ moving_average: int = 100  # the authors' smoothing window (0: off)
 recorded_count: int = 1  # seeds per learner and variant rolled out in the recording
 
 # %%
-from replication import figures, files, parameters, paths, recording, scenarios
+from replication import figures, files, parameters, paths, recording
+from replication.world import scenarios
 from replication.analysis import measures
 from replication.paper import experiments
 

@@ -1,8 +1,8 @@
 """Replication of Rahman, Rashid & Hossain (2018), arXiv 1807.08272, in MuJoCo/dm_control.
 
-The simulation: :mod:`replication.model` (the MJCF), :mod:`replication.scenarios` (every
+The simulation: :mod:`replication.world.model` (the MJCF), :mod:`replication.world.scenarios` (every
 paper-vs-code choice), :mod:`replication.env` (the dm_control task), :mod:`~replication.agents`
-and :mod:`~replication.train` (the learners and their loop), :mod:`replication.gym_env` (a
+and :mod:`~replication.train` (the learners and their loop), :mod:`replication.world.gym_env` (a
 Gymnasium adapter, ``replication/BalanceRobot-v0``). Above it, one job per folder:
 ``runs/`` (keyed, stored, swept runs), ``analysis/`` (statistics and measures),
 ``paper/`` (the paper's settings, experiments, claims and discrepancies) and ``outputs/``
@@ -23,7 +23,7 @@ def _register_gym() -> None:
     except ImportError:  # pragma: no cover - gymnasium is in the lock
         return
     if GYM_ID not in gymnasium.registry:
-        gymnasium.register(id=GYM_ID, entry_point="replication.gym_env:BalanceRobotEnv")
+        gymnasium.register(id=GYM_ID, entry_point="replication.world.gym_env:BalanceRobotEnv")
 
 
 _register_gym()

@@ -41,7 +41,7 @@ import scipy.linalg
 import skfuzzy as fuzz
 from skfuzzy import control as ctrl
 
-from replication import model
+from replication.world import model
 
 if TYPE_CHECKING:  # pragma: no cover
     from replication.env import BalanceEnvironment

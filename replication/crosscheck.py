@@ -47,7 +47,8 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from replication import env, model
+from replication import env
+from replication.world import model
 
 #: The scenario the MuJoCo side starts from, and the overrides that make it the authors'
 #: world apart from the velocity reset (which :func:`step` does by hand): commands take

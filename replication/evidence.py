@@ -25,7 +25,8 @@ import math
 import numpy as np
 import pandas as pd
 
-from replication import authors, scenarios
+from replication import authors
+from replication.world import scenarios
 from replication import env as env_mod
 from replication.env import PAPER_ACTIONS
 

@@ -17,7 +17,7 @@ in a notebook. Intervals are :func:`replication.analysis.stats.bootstrap`'s. Tit
   episodes lie far apart). Every curve says how many of its seeds reach the cap ("2 of 5 seeds reach 2000"),
   and alphas whose runs are identical are one curve, labelled so;
   :func:`rewards_grid` -- the same per (learner, scenario) panel;
-* Fig. 5 :func:`dqn_architecture` -- read from an actual :class:`~replication.agents.QNetwork`;
+* Fig. 5 :func:`dqn_architecture` -- the layer widths of the DQN configs;
 * Fig. 8 :func:`pitch_response` -- pitch against time of every controller and learner.
 
 Degrees carry their sign (:func:`pitch_limit_text`, :func:`display_label`).
@@ -41,11 +41,12 @@ import pandas as pd  # noqa: E402
 import seaborn as sns  # noqa: E402
 from IPython.display import Image, display  # noqa: E402
 from matplotlib.patches import Ellipse, FancyArrowPatch, FancyBboxPatch  # noqa: E402
-from torch import nn  # noqa: E402
 
 from replication import env as env_mod  # noqa: E402
-from replication import files, model, paths, scenarios  # noqa: E402
-from replication.agents import DQNConfig, QNetwork  # noqa: E402
+from replication import files, paths  # noqa: E402
+from replication.world import scenarios  # noqa: E402
+from replication.world import model
+from replication.agents import DQNConfig, layer_shapes  # noqa: E402
 from replication.analysis import measures  # noqa: E402
 from replication.analysis.stats import CI_LEVEL, bootstrap  # noqa: E402
 from replication.env import PAPER_ACTIONS  # noqa: E402
@@ -575,7 +576,7 @@ def pitch_limit_text(sc: scenarios.Scenario, sign: bool = True) -> str:
 def model_block_diagram(scenario=None) -> tuple[plt.Figure, pd.DataFrame]:
     """Fig. 1, "Simple Block Diagram of the Model": chassis, wheels, drive, IMU, controller.
 
-    Numbers (masses, sizes, limits) are read from :mod:`replication.model` and the
+    Numbers (masses, sizes, limits) are read from :mod:`replication.world.model` and the
     scenario, so the diagram shows the model that is simulated.
 
     Returns:
@@ -775,36 +776,22 @@ def robot_render(
 # ======================================================================================
 # Fig. 5: the DQN
 # ======================================================================================
-def network_layers(net_or_config) -> pd.DataFrame:
-    """Layer widths of a Q network, read from its ``nn.Linear`` modules.
-
-    Args:
-        net_or_config: a :class:`~replication.agents.QNetwork` or a
-            :class:`~replication.agents.DQNConfig` (a network is built from it).
+def network_layers(config: DQNConfig) -> pd.DataFrame:
+    """Layer widths of a DQN config's Q network (:func:`replication.agents.layer_shapes`).
 
     Returns:
         One row per layer: ``layer``, ``width``, ``activation``, ``parameters``.
     """
-    net = net_or_config
-    if isinstance(net_or_config, DQNConfig):
-        net = QNetwork(net_or_config.hidden, len(net_or_config.actions))
-    linears = [m for m in net.modules() if isinstance(m, nn.Linear)]
-    rows = [
-        {
-            "layer": "input (pitch)",
-            "width": linears[0].in_features,
-            "activation": "",
-            "parameters": 0,
-        }
-    ]
-    for i, lin in enumerate(linears):
-        last = i == len(linears) - 1
+    shapes = layer_shapes(config.hidden, len(config.actions))
+    rows = [{"layer": "input (pitch)", "width": shapes[0][1], "activation": "", "parameters": 0}]
+    for i, (out, fan_in) in enumerate(shapes):
+        last = i == len(shapes) - 1
         rows.append(
             {
                 "layer": "output Q(s, a)" if last else f"hidden {i + 1}",
-                "width": lin.out_features,
+                "width": out,
                 "activation": "linear" if last else "ReLU",
-                "parameters": lin.in_features * lin.out_features + lin.out_features,
+                "parameters": fan_in * out + out,
             }
         )
     return pd.DataFrame(rows)
@@ -822,7 +809,7 @@ def dqn_architecture(
     """Fig. 5: each network drawn neuron by neuron from its actual layer widths.
 
     Args:
-        configs: panel title -> a ``DQNConfig`` or ``QNetwork``.
+        configs: panel title -> a ``DQNConfig``.
         actions: output labels (default: the paper's 10 velocities).
 
     Returns:

@@ -29,7 +29,7 @@ from typing import Any
 
 import yaml
 
-from replication import scenarios
+from replication.world import scenarios
 from replication.validation import (
     ALPHA,
     GAMMA,

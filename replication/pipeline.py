@@ -33,7 +33,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from replication import files, parameters, paths
+from replication import files, parameters, paths, speed
 from replication.outputs import provenance, report
 from replication.paper import settings as paper
 from replication.runs import executors
@@ -259,7 +259,7 @@ def run(
         "results": str(paths.results()),
     }
     # B of the physics floor, measured in this run (and again at the end: the faster counts).
-    log["bare_step_us"] = provenance.bare_step_us(settings["scenario"])
+    log["bare_step_us"] = speed.bare_step_us(settings["scenario"])
     _write_log(log)
     for i, name in enumerate(names, 1):
         print(f"\n=== [{i}/{len(names)}] {name} ===", flush=True)
@@ -269,7 +269,7 @@ def run(
         log["total_s"] = time.perf_counter() - t0
         _write_log(log)
         print(f"=== [{i}/{len(names)}] {name}: {log['notebooks'][name]:.1f} s ===", flush=True)
-    log["bare_step_us"] = min(log["bare_step_us"], provenance.bare_step_us(settings["scenario"]))
+    log["bare_step_us"] = min(log["bare_step_us"], speed.bare_step_us(settings["scenario"]))
     log["total_s"] = time.perf_counter() - t0
     log["floor"] = provenance.floor(log, wall_s=log["total_s"])
     _write_log(log)

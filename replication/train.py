@@ -29,16 +29,15 @@ from tqdm.auto import tqdm
 from replication import env as env_mod
 from replication.agents import (
     DQNAgent,
-    DQNBatch,
     DQNConfig,
     LearnerConfig,
     QLearningAgent,
     QLearningConfig,
     batch_key,
-    end_episode,
     make_config,
 )
-from replication.scenarios import Scenario, get
+from replication.learners import dqn as dqn_mod
+from replication.world.scenarios import Scenario, get
 from replication.validation import POSITIVE, SEED, ConfigError, OrNone, fail
 
 COLUMNS = (
@@ -71,6 +70,9 @@ class TrainResult:
     physics_steps: int = 0
     """MuJoCo steps the run simulated (every reset, wait and iteration, counted from
     the physics' own clock: :meth:`replication.env.Physics.steps_taken`)."""
+    physics_record: tuple | None = dataclasses.field(repr=False, default=None)
+    """With ``record=`` (:func:`run_batch`): the recorded physics of the run's first
+    physics steps (:meth:`replication.world.state.WorldState.recorded`)."""
 
     @property
     def kind(self) -> str:
@@ -216,10 +218,12 @@ def run(
 class _Training:
     """One run inside the loop: its environment, agent and per-episode arrays."""
 
-    def __init__(self, r: Run):
+    def __init__(self, r: Run, record: int | None = None):
         task_random, rng, generator = seed_everything(r.seed)
         self.spec = r
         self.env = env_mod.load(r.scenario, seed=task_random)
+        if record:
+            self.env.state.record_physics(record)
         self.agent = make_agent(r.config, rng, r.scenario, generator)
         n = r.episodes
         self.rows = np.zeros((n, 4), dtype=np.int64)  # return, length, terminated, truncated
@@ -268,17 +272,20 @@ class _Training:
         )
         ag = self.agent
         steps = self.env.physics.steps_taken()
+        recorded = self.env.state.recorded() if self.env.state.trace.size else None
         return TrainResult(
-            table, ag.state_dict(), r.config, r.scenario, r.seed, self.diverged_at, ag, steps
+            table, ag.state_dict(), r.config, r.scenario, r.seed, self.diverged_at, ag, steps, recorded
         )
 
 
-def run_batch(runs: Sequence[Run], progress: bool = False) -> list[TrainResult]:
+def run_batch(
+    runs: Sequence[Run], progress: bool = False, record: int | None = None
+) -> list[TrainResult]:
     """Trains ``runs`` in this process, in lockstep, episode by episode; results in order.
 
     Runs of one :func:`group_key` advance together: each simulates its episode with its
     own environment, agent and random streams, then the DQN runs' end-of-episode
-    updates are one batched computation (:class:`replication.agents.DQNBatch`). A run
+    updates are one batched computation (:class:`replication.learners.networks.StackedNetworks`). A run
     leaves the batch when its episodes end (or it diverges, or reaches
     ``stop_after_full``). Its table's ``wall_time_s`` is its own time plus its share of
     the batched updates, so the runs' times add up to the batch's. Groups run one after
@@ -286,7 +293,9 @@ def run_batch(runs: Sequence[Run], progress: bool = False) -> list[TrainResult]:
 
     A run's numbers do not depend on the batch: everything a run draws comes from its
     seed (:func:`seed_everything`) and the batched computation acts on each run's slice
-    alone (``tests/test_batch.py``).
+    alone (``tests/test_batch.py``). ``record``: each run records the physics of its first
+    ``record`` physics steps (:attr:`TrainResult.physics_record`; :mod:`replication.speed`
+    replays it).
     """
     runs = list(runs)
     results: list[TrainResult | None] = [None] * len(runs)
@@ -301,7 +310,7 @@ def run_batch(runs: Sequence[Run], progress: bool = False) -> list[TrainResult]:
         bar = tqdm(total=sum(r.episodes for r in runs), desc=label, leave=False)
     try:
         for idx in groups.values():
-            for i, t in zip(idx, _lockstep([runs[i] for i in idx], bar), strict=True):
+            for i, t in zip(idx, _lockstep([runs[i] for i in idx], bar, record), strict=True):
                 results[i] = t.result()
     finally:
         if bar is not None:
@@ -309,12 +318,12 @@ def run_batch(runs: Sequence[Run], progress: bool = False) -> list[TrainResult]:
     return results
 
 
-def _lockstep(runs: Sequence[Run], bar) -> list[_Training]:
+def _lockstep(runs: Sequence[Run], bar, record: int | None = None) -> list[_Training]:
     """The loop itself, for runs of one group."""
-    trainings = [_Training(r) for r in runs]
+    trainings = [_Training(r, record) for r in runs]
     dqn = isinstance(runs[0].config, DQNConfig)
     if dqn:
-        DQNBatch.join([t.agent for t in trainings])
+        dqn_mod.join([t.agent for t in trainings])
     active = list(trainings)
     ep = 0
     while active:
@@ -325,7 +334,7 @@ def _lockstep(runs: Sequence[Run], bar) -> list[_Training]:
             t.elapsed += time.perf_counter() - t0
         if dqn:
             t0 = time.perf_counter()
-            end_episode([t.agent for t in active], ep)
+            dqn_mod.end_episode([t.agent for t in active], ep)
             share = (time.perf_counter() - t0) / len(active)
             for t in active:
                 t.elapsed += share
@@ -334,7 +343,7 @@ def _lockstep(runs: Sequence[Run], bar) -> list[_Training]:
             bar.update(len(active))
         if finished:
             if dqn:
-                active[0].agent.batch.leave([t.agent for t in finished])
+                dqn_mod.leave([t.agent for t in active], [t.agent for t in finished])
             active = [t for t in active if t not in finished]
         ep += 1
     return trainings

@@ -354,7 +354,7 @@ POSITIVE = Integer(lo=1)
 #: hang on the first step and 10**12 overflows inside ``mj_step``.
 CONTROL_PERIOD = Integer(1, 10_000)
 #: MuJoCo's offscreen framebuffer, (width, height) in pixels: the MJCF's
-#: ``<global offwidth offheight>`` (``replication.model``; a test keeps them equal).
+#: ``<global offwidth offheight>`` (``replication.world.model``; a test keeps them equal).
 #: Nothing renders larger.
 FRAMEBUFFER = (640, 480)
 #: A rendered image's width and height, pixels (at most the framebuffer's).

@@ -1,12 +1,14 @@
 """The learners against numbers worked by hand."""
 
-from types import SimpleNamespace
-
 import numpy as np
 import pytest
 import torch
 
 from replication import agents
+from replication import env as env_mod
+from replication.learners import networks
+
+import reference
 from replication.agents import (
     ConfigError,
     Discretiser,
@@ -86,101 +88,82 @@ def test_policy_follows_the_argmax_and_keeps_ties():
     assert ag.pi[5] == 0
 
 
-class ScriptedEnv:
-    """Returns a scripted sequence of readings; leaves the limit at |x| >= 5."""
 
-    def __init__(self, readings, cap=2000):
-        self.readings = list(readings)
-        self.scenario = SimpleNamespace(max_iterations=cap)
-        self.commands = []
-
-    def pitch_rate(self):
-        return 0.0
-
-    def reset_reading(self):
-        self.i = 0
-        return self.readings[0]
-
-    def advance(self, v):
-        self.commands.append(v)
-        self.i += 1
-        x = self.readings[self.i]
-        out = abs(x) >= 5.0
-        return x, out, (not out) and self.i >= self.scenario.max_iterations
+# --- the episodes: the compiled loops against Algorithm 1 step by step ------------------
 
 
-def test_episode_loop_equals_step_by_step_updates():
-    readings = [0.5, 1.5, -2.5, 6.0]  # states 10, 11, 7, then out
-    fast = qagent(alpha=0.7, exploration=Exploration(start=0.0))
-    slow = qagent(alpha=0.7, exploration=Exploration(start=0.0))
-    e = ScriptedEnv(readings)
-    length, terminated, truncated = fast.run_episode(e, 0, 1)
-    assert (length, terminated, truncated) == (3, True, False)
-    a = [slow.pi[10]]
-    slow.update(10, a[0], 1.0, 11)
-    a.append(slow.pi[11])
-    slow.update(11, a[1], 1.0, 7)
-    a.append(slow.pi[7])
-    slow.update(7, a[2], -100.0, None)
-    assert fast.q == slow.q
-    assert e.commands == [agents.PAPER_ACTIONS[i] for i in a]
+def twins(scenario: str, **fields):
+    """Two identical (agent, environment) pairs."""
+
+    def one():
+        return qagent(**fields), env_mod.load(scenario, seed=3, max_iterations=300)
+
+    return one(), one()
 
 
-@pytest.mark.parametrize("rate_edges", [(), (-10.0, 0.0, 10.0)])
-def test_long_episode_with_revisits_and_truncation_equals_step_by_step(rate_edges):
-    # states revisit (bins 10, 11, 10, 9, 10, ...) and the cap (8) truncates the episode
-    readings = [0.5, 1.2, 0.7, -0.3, 0.2, 1.9, 0.4, -0.8, 0.1, 0.9]
-    cfg = dict(alpha=0.65, rate_edges=rate_edges, exploration=Exploration(start=0.0))
-    fast, slow = qagent(**cfg), qagent(**cfg)
-    e = ScriptedEnv(readings, cap=8)
-    assert fast.run_episode(e, 0, 1) == (8, False, True)
-    d = slow.disc
-    s = d(readings[0])
-    for x in readings[1:9]:
-        a = slow.pi[s]
-        slow.update(s, a, 1.0, d(x))  # truncation bootstraps: it is not a terminal state
-        s = d(x)
-    assert fast.q == slow.q and fast.pi == slow.pi
+@pytest.mark.parametrize("scenario", ["learnable", "gazebo", "paper"])
+@pytest.mark.parametrize(
+    "fields",
+    [{"alpha": 0.7}, {"alpha": 0.65, "rate_edges": (-30.0, 0.0, 30.0)}, {"update_rule": "paper"}],
+)
+def test_the_episode_loop_equals_algorithm_1_step_by_step(scenario, fields):
+    (fast, e1), (slow, e2) = twins(scenario, **fields)
+    for ep in range(30):
+        assert fast.run_episode(e1, ep, 30) == reference.q_episode(slow, e2, ep, 30)
+        assert np.array_equal(fast.q, slow.q) and np.array_equal(fast.pi, slow.pi)
+        assert fast.epsilon == slow.epsilon
+    assert e1.physics.steps_taken() == e2.physics.steps_taken()
 
 
-def test_the_fast_pitch_only_loop_equals_the_general_loop():
-    # the paper's state and Watkins' rule take the specialised loop; the general one is
-    # the reference (same draws, same updates, bit for bit) on the real environment
-    from replication import env as env_mod
+def test_target_met_means_no_penalty():
+    # Algorithm 1: leaving the limit after the total reward exceeded Target: no update.
+    ag = qagent(target=1.0)
+    e = env_mod.load("learnable", seed=0)
+    lengths = [ag.run_episode(e, ep, 20)[0] for ep in range(20)]
+    assert min(lengths) > 2  # every episode passed its target before leaving
+    assert ag.q.min() >= 0.0 and ag.q.max() > 0.0  # no -100 anywhere
 
-    fast, slow = qagent(alpha=0.7), qagent(alpha=0.7)
-    e1, e2 = (env_mod.load("learnable", seed=3, max_iterations=300) for _ in range(2))
-    for ep in range(40):
-        assert fast._episode_pitch_only(e1, ep, 40) == slow._episode_general(e2, ep, 40)
-    assert fast.q == slow.q and fast.pi == slow.pi and fast.epsilon == slow.epsilon
+
+def test_authors_epsilon_decays_per_random_action():
+    ag = qagent(exploration=Exploration(schedule="authors", start=1.0, decay=0.999))
+    length, terminated, _ = ag.run_episode(env_mod.load("learnable", seed=0), 0, 1)
+    k = round(np.log(ag.epsilon) / np.log(0.999))  # random actions taken
+    assert terminated and ag.epsilon == pytest.approx(0.999**k, rel=1e-12)
+    assert 0.9 * length < k <= length  # nearly all: epsilon is still about 1
 
 
 def test_dqn_stores_algorithm_2s_transitions():
     cfg = DQNConfig(prefill=0, updates_per_episode=0, exploration=Exploration(start=1.0))
     ag = DQNAgent(cfg, np.random.default_rng(0), 2000, limit=5.0)
-    e = ScriptedEnv([0.5, 1.5, -2.5, 6.0])
-    assert ag.run_episode(e, 0, 1) == (3, True, False)
-    acts = [agents.PAPER_ACTIONS.index(v) for v in e.commands]
-    m = ag.memory
-    assert m.size == 3
-    assert m.s[:3].tolist() == [0.5, 1.5, -2.5] and m.s2[:3].tolist() == [1.5, -2.5, 6.0]
-    assert m.r[:3].tolist() == [1.0, 1.0, -100.0] and m.done[:3].tolist() == [False, False, True]
-    assert m.a[:3].tolist() == acts
+    length, terminated, _ = ag.run_episode(env_mod.load("learnable", seed=0), 0, 1)
+    m, n = ag.memory, length
+    assert terminated and m.size == n
+    assert np.array_equal(m.s[1:n], m.s2[: n - 1])  # each transition starts where one ended
+    assert m.r[: n - 1].tolist() == [1.0] * (n - 1) and m.r[n - 1] == -100.0
+    assert m.done[: n - 1].tolist() == [False] * (n - 1) and m.done[n - 1]
+    assert abs(m.s2[n - 1]) >= 5.0 > abs(m.s[n - 1])
 
 
-def test_target_met_means_no_penalty():
-    # Algorithm 1: leaving the limit after the total reward exceeded Target: no update.
-    ag = qagent(target=1.0, exploration=Exploration(start=0.0))
-    a0 = ag.pi[10]
-    ag.run_episode(ScriptedEnv([0.5, 0.6, 0.7, 6.0]), 0, 1)
-    assert min(min(row) for row in ag.q) >= 0.0  # no -100 anywhere
-    assert ag.q[10][a0] > 0.0
+@pytest.mark.parametrize("scenario", ["learnable", "gazebo", "paper"])
+@pytest.mark.parametrize("per_step", [0, 1])
+def test_the_dqn_episode_loop_equals_algorithm_2_step_by_step(scenario, per_step):
+    cfg = DQNConfig(hidden=(8, 8), prefill=100, memory=300, batch=20, updates_per_step=per_step)
+    limit = env_mod.get(scenario).pitch_limit
 
+    def one():
+        agent = DQNAgent(cfg, np.random.default_rng(4), 300, limit=limit)
+        return agent, env_mod.load(scenario, seed=4, max_iterations=300)
 
-def test_authors_epsilon_decays_per_random_action():
-    ag = qagent(exploration=Exploration(schedule="authors", start=1.0, decay=0.999))
-    ag.run_episode(ScriptedEnv([0.5, 0.6, 0.7, 0.8, 6.0]), 0, 1)  # 4 random actions
-    assert ag.epsilon == pytest.approx(0.999**4)
+    (fast, e1), (slow, e2) = one(), one()
+    for ep in range(8):
+        assert fast.simulate(e1, ep, 8) == reference.dqn_episode(slow, e2, ep, 8)
+        fast.update(1)
+        slow.update(1)
+        for k, v in fast.state_dict().items():
+            assert torch.equal(v, slow.state_dict()[k])
+        for f, g in zip(fast.memory.arrays, slow.memory.arrays, strict=True):
+            assert np.array_equal(f, g)
+    assert fast.epsilon == slow.epsilon
 
 
 def test_episode_and_linear_schedules():
@@ -243,41 +226,42 @@ def test_replay_is_a_ring_and_samples_distinct_stored_items():
     assert a.sample(np.random.default_rng(7), 4).tolist() == [6, 5, 9, 8]
 
 
-def test_greedy_segments_equal_the_numpy_forward():
+
+def test_greedy_segments_equal_the_forward_pass():
     torch.manual_seed(3)
-    net = agents.QNetwork((20, 20), 10).double()
-    w = agents.numpy_weights(net)
+    net = reference.torch_network((20, 20))
+    w = networks.weights_of(net.state_dict())
     cuts, acts = agents.greedy_segments(w, -5.0, 5.0)
     xs = np.random.default_rng(0).uniform(-5.0, 5.0, 100_000)
-    ref = np.argmax(agents.numpy_forward(w, xs), axis=1)
+    ref = np.argmax(agents.q_values(w, xs), axis=1)
     got = np.array([acts[np.searchsorted(cuts, x, side="right")] for x in xs])
     bad = np.flatnonzero(ref != got)
     if len(bad):  # only at rounding distance of a cut
         dist = np.min(np.abs(xs[bad, None] - np.array(cuts)[None, :]), axis=1)
         assert dist.max() < 1e-9
-    # and the numpy forward equals torch's
+    # and the acting forward pass equals torch's
     with torch.no_grad():
         tq = net(torch.from_numpy(xs[:100, None])).numpy()
-    np.testing.assert_allclose(agents.numpy_forward(w, xs[:100]), tq, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(agents.q_values(w, xs[:100]), tq, rtol=1e-12, atol=1e-12)
 
 
 def test_keras_fit_splits_the_batch_into_steps_of_32():
     ag = DQNAgent(DQNConfig(prefill=0), np.random.default_rng(0), 2000, limit=5.0)
     for i in range(100):
         ag.memory.add(0.01 * i, i % 10, 1.0, 0.0, False)
-    ag.train_step()
+    ag.update(1)
     assert ag.adam_steps == 4  # 32 + 32 + 32 + 4
     assert ag.steps == 1 and np.isfinite(ag.loss)
 
 
-def test_the_network_round_trips_through_qnetworks_state_dict():
+def test_the_network_round_trips_through_its_saved_form():
     ag = DQNAgent(DQNConfig(hidden=(6, 5)), np.random.default_rng(0), 2000, limit=5.0)
-    net = agents.QNetwork((6, 5), 10).double()
+    net = reference.torch_network((6, 5))
     net.load_state_dict(ag.state_dict())
     xs = torch.linspace(-5.0, 5.0, 101, dtype=torch.float64).unsqueeze(1)
-    w = ag.batch.numpy_weights(ag.row)
+    w = ag.nets.numpy_weights(ag.row)
     with torch.no_grad():
-        np.testing.assert_allclose(net(xs).numpy(), agents.numpy_forward(w, xs.numpy().ravel()))
+        np.testing.assert_allclose(net(xs).numpy(), agents.q_values(w, xs.numpy().ravel()))
 
 
 @pytest.mark.parametrize("loss", ["huber", "mse"])
@@ -291,7 +275,7 @@ def test_the_hand_written_update_equals_autograd_and_torch_adam(loss):
     rng = np.random.default_rng(2)
     for i in range(300):
         ag.memory.add(rng.uniform(-5, 5), i % 10, 1.0, rng.uniform(-5, 5), i % 9 == 0)
-    net = agents.QNetwork(cfg.hidden, 10).double()
+    net = reference.torch_network(cfg.hidden)
     net.load_state_dict(ag.state_dict())
     opt = torch.optim.Adam(net.parameters(), lr=cfg.lr)
     fn = {"l1": torch.nn.L1Loss(), "huber": torch.nn.SmoothL1Loss(), "mse": torch.nn.MSELoss()}
@@ -306,7 +290,7 @@ def test_the_hand_written_update_equals_autograd_and_torch_adam(loss):
             value.backward()
             opt.step()
             losses.append(value.item())
-        ag.train_step()
+        ag.update(1)
         assert ag.loss == pytest.approx(np.mean(losses), rel=1e-9)
         for k, v in net.state_dict().items():
             np.testing.assert_allclose(ag.state_dict()[k].numpy(), v.numpy(), rtol=1e-9, atol=1e-12)
@@ -317,15 +301,15 @@ def test_the_hand_written_update_equals_autograd_and_torch_adam(loss):
 def test_the_hand_written_gradient_equals_autograd(loss):
     cfg = DQNConfig(hidden=(7, 5), loss=loss)
     ag = DQNAgent(cfg, np.random.default_rng(1), 2000, limit=5.0)
-    net = agents.QNetwork(cfg.hidden, 10).double()
+    net = reference.torch_network(cfg.hidden)
     net.load_state_dict(ag.state_dict())
     rng = np.random.default_rng(3)
     x = torch.from_numpy(rng.uniform(-5, 5, (1, 40, 1)))
     y = torch.from_numpy(rng.normal(0.0, 2.0, (1, 40, 10)))  # away from Q: no sign ties
-    layers = agents._layers(ag.batch.flat, ag.batch.shapes)
-    q, hs = agents._forward(layers, x)
-    value, dq = agents._loss_and_grad(loss, q, y)
-    grad = agents._backward(layers, hs, dq)[0]
+    layers = networks.layers(ag.nets.flat, ag.nets.shapes)
+    q, hs = networks.forward(layers, x)
+    value, dq = networks.loss_and_grad(loss, q, y)
+    grad = networks.backward(layers, hs, dq)[0]
     fn = {"l1": torch.nn.L1Loss(), "huber": torch.nn.SmoothL1Loss(), "mse": torch.nn.MSELoss()}
     ref = fn[loss](net(x[0]), y[0])
     ref.backward()

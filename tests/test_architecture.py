@@ -13,18 +13,16 @@ PACKAGE = Path(__file__).resolve().parent.parent / "replication"
 LAYERS: tuple[tuple[str, ...], ...] = (
     ("paths", "validation", "authors", "files", "lifetime"),
     (
-        "model",
-        "scenarios",
-        "gazebo",
+        "world",
+        "learners",
         "env",
-        "kernel",
         "agents",
         "train",
         "controllers",
         "rollout",
         "evidence",
-        "gym_env",
         "crosscheck",
+        "speed",
     ),
     ("runs",),
     ("analysis",),
@@ -36,6 +34,7 @@ LOCAL_IMPORTS = {
     "__init__": {"gymnasium"},
     "pipeline": {"jupytext", "papermill", "jupyter_client.kernelspec", "jupyter_client.manager"},
     "runs.executors": {"dask.distributed"},
+    "world.jit": {"numba", "llvmlite", "llvmlite.binding"},
 }
 
 

@@ -7,8 +7,10 @@ import pandas as pd
 import pytest
 import torch
 
-from replication import agents, scenarios, train
-from replication.agents import STANDARD_DQN, DQNAgent, DQNBatch, DQNConfig, make_config
+from replication import agents, train
+from replication.world import scenarios
+from replication.agents import STANDARD_DQN, DQNAgent, DQNConfig, make_config
+from replication.learners import dqn, networks
 
 SC = scenarios.get("learnable", max_iterations=200)
 CONFIGS = {
@@ -95,10 +97,10 @@ def test_batched_kernels_are_bit_identical_for_any_batch_size_and_position():
         y = torch.rand(6, n, 10, generator=gen, dtype=torch.float64)
 
         def step(f, xx, yy, shapes=shapes):
-            layers = agents._layers(f, shapes)
-            q, hs = agents._forward(layers, xx)
-            loss, dq = agents._loss_and_grad("huber", q, yy)
-            return q, loss, agents._backward(layers, hs, dq)
+            layers = networks.layers(f, shapes)
+            q, hs = networks.forward(layers, xx)
+            loss, dq = networks.loss_and_grad("huber", q, yy)
+            return q, loss, networks.backward(layers, hs, dq)
 
         full = step(flat, x, y)
         for i in (0, 4, 5):
@@ -123,21 +125,21 @@ def test_batched_kernels_of_other_shapes_agree_to_rounding():
 
 
 def _kernel_step(flat, x, y, shapes):
-    layers = agents._layers(flat.clone(), shapes)
-    q, hs = agents._forward(layers, x.clone())
-    loss, dq = agents._loss_and_grad("huber", q, y.clone())
-    return q, loss, agents._backward(layers, hs, dq)
+    layers = networks.layers(flat.clone(), shapes)
+    q, hs = networks.forward(layers, x.clone())
+    loss, dq = networks.loss_and_grad("huber", q, y.clone())
+    return q, loss, networks.backward(layers, hs, dq)
 
 
 def test_batch_join_and_leave_keep_each_runs_state():
     cfg = DQNConfig(hidden=(6, 6), prefill=0)
     ags = [DQNAgent(cfg, np.random.default_rng(i), 100, 5.0) for i in range(3)]
     before = [a.state_dict() for a in ags]
-    batch = DQNBatch.join(ags)
-    assert [a.row for a in ags] == [0, 1, 2] and all(a.batch is batch for a in ags)
-    batch.leave([ags[1]])
-    assert ags[1].batch is not batch and len(batch.agents) == 2 and ags[2].row == 1
+    nets = dqn.join(ags)
+    assert [a.row for a in ags] == [0, 1, 2] and all(a.nets is nets for a in ags)
+    dqn.leave(ags, [ags[1]])
+    assert ags[1].nets is not nets and len(nets) == 2 and ags[2].row == 1
     for a, b in zip(ags, before, strict=True):
         assert all(torch.equal(a.state_dict()[k], b[k]) for k in b)
     with pytest.raises(ValueError, match="share"):
-        DQNBatch.join([ags[0], DQNAgent(DQNConfig(hidden=(5,)), np.random.default_rng(0), 9, 5.0)])
+        dqn.join([ags[0], DQNAgent(DQNConfig(hidden=(5,)), np.random.default_rng(0), 9, 5.0)])

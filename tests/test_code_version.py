@@ -49,7 +49,7 @@ def test_the_key_uses_this_checkouts_code_version():
     ],
 )
 def test_rewording_prose_in_scenarios_changes_no_key(old, new):
-    edited = cv.code_version(_edited("scenarios", old, new))
+    edited = cv.code_version(_edited("world.scenarios", old, new))
     assert edited == cv.CODE_VERSION
     assert _keys(edited) == [s.key for s in SPECS]
 
@@ -57,13 +57,13 @@ def test_rewording_prose_in_scenarios_changes_no_key(old, new):
 @pytest.mark.parametrize(
     "module, old, new",
     [
-        ("scenarios", "pitch_limit: float = 5.0", "pitch_limit: float = 5.5"),
-        ("scenarios", "init_tilt: float = 1.0", "init_tilt: float = 1.5"),
-        ("env", "MAX_COMMAND = 200.0", "MAX_COMMAND = 100.0"),
-        ("agents", "RANDOM_CHUNK = 64", "RANDOM_CHUNK = 32"),
+        ("world.scenarios", "pitch_limit: float = 5.0", "pitch_limit: float = 5.5"),
+        ("world.scenarios", "init_tilt: float = 1.0", "init_tilt: float = 1.5"),
+        ("world.loops", "MAX_COMMAND = 200.0", "MAX_COMMAND = 100.0"),
+        ("world.loops", "    if at[1] < len(ms):\n        at[1] += 1", "    at[1] += 1"),
+        ("learners.common", "RANDOM_CHUNK = 64", "RANDOM_CHUNK = 32"),
         ("train", "torch.set_num_threads(1)", "torch.set_num_threads(2)"),
-        ("kernel.c", "if (e->size < e->capacity) e->size++;", "e->size++;"),
-        ("kernel", '"-ffp-contract=off", ', ""),
+        ("world.jit", "cache=True)(fn)", "cache=True, fastmath=True)(fn)"),
     ],
 )
 def test_changing_a_number_or_a_line_changes_every_key(module, old, new):
@@ -73,29 +73,30 @@ def test_changing_a_number_or_a_line_changes_every_key(module, old, new):
 
 
 def _package_imports(source: str) -> set[str]:
-    """Modules of the package a source imports (``replication.x`` or ``from replication import x``)."""
+    """Modules of the package a source imports, by dotted name under ``replication``
+    (``from replication.world import loops`` -> ``world.loops``)."""
     out = set()
     for node in ast.walk(ast.parse(source)):
-        if isinstance(node, ast.ImportFrom) and node.module:
-            if node.module == "replication":
-                out |= {a.name for a in node.names}
-            elif node.module.startswith("replication."):
-                out.add(node.module.split(".")[1])
+        if isinstance(node, ast.ImportFrom) and node.module and node.module.startswith("replication"):
+            base = node.module.removeprefix("replication").lstrip(".")
+            for a in node.names:
+                name = f"{base}.{a.name}" if base else a.name
+                out.add(name if cv.module_path(name).is_file() else base)
         elif isinstance(node, ast.Import):
-            out |= {a.name.split(".")[1] for a in node.names if a.name.startswith("replication.")}
+            out |= {a.name.removeprefix("replication.") for a in node.names if a.name.startswith("replication.")}
     return out
 
 
 def test_the_hashed_modules_cover_what_they_import():
     """Every package module a hashed module imports is hashed too, or listed as unable
     to change a number: the list of what decides a run's numbers is complete."""
-    for name, text in cv.sources(c=()).items():
+    for name, text in cv.sources().items():
         missing = _package_imports(text) - set(cv.CODE_MODULES) - set(cv.NUMBER_NEUTRAL)
         assert not missing, f"{name} imports {missing}: hash them or list them as neutral"
 
 
-def test_rewording_a_comment_of_the_c_loops_changes_no_key():
-    texts = _edited("kernel.c", "/* epsilon-greedy's random side", "/* the random side")
+def test_rewording_a_comment_of_the_loops_changes_no_key():
+    texts = _edited("world.loops", "# the total reward so far, as in Q-learning", "# reward so far")
     assert cv.code_version(texts) == cv.CODE_VERSION
-    texts = _edited("kernel.c", "if (n) e->stepped = 1;", "if (n)  e->stepped = 1; // stepped")
+    texts = _edited("world.loops", '"""True while ``|x| < limit``."""', '"""Inside the limit."""')
     assert cv.code_version(texts) == cv.CODE_VERSION

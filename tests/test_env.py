@@ -14,7 +14,8 @@ import numpy as np
 import pytest
 from dm_env import test_utils
 
-from replication import env, model, scenarios
+from replication import env
+from replication.world import model, scenarios
 
 ALL = scenarios.names()
 PATHS = (True, False)

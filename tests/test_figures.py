@@ -12,7 +12,8 @@ import pandas as pd
 import pytest
 from matplotlib.collections import PolyCollection
 
-from replication import figures, scenarios
+from replication import figures
+from replication.world import scenarios
 from replication.agents import DQNConfig
 
 CAP = 200

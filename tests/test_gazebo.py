@@ -1,4 +1,4 @@
-"""The authors' Gazebo world (``replication.gazebo``, the ``gazebo`` scenario).
+"""The authors' Gazebo world (``replication.world.gazebo``, the ``gazebo`` scenario).
 
 Each mechanism on its own, with numbers worked by hand; the registered values against the
 authors' data they were counted from; every path bit for bit; bad fields refused before
@@ -13,8 +13,9 @@ import numpy as np
 import pytest
 
 import replication
-from replication import authors, env, evidence, model, scenarios
-from replication.scenarios import ScenarioError
+from replication import authors, env, evidence
+from replication.world import model, scenarios
+from replication.world.scenarios import ScenarioError
 
 #: ``gazebo`` with one physics step per iteration, so steps can be counted by hand.
 ONE_STEP = {"steps_per_iteration": ()}
@@ -246,7 +247,7 @@ def _fail_episode(e, command=-200.0):
 def test_after_a_failure_the_first_reading_is_stale_and_ends_the_episode_at_once():
     e = env.load("gazebo", seed=0, stale_first_reading=1.0)
     last = _fail_episode(e)
-    physical_before_reset = e._fresh_reading()
+    physical_before_reset = e.state.fresh_reading()
     first = e.reset_reading()
     assert first == physical_before_reset  # the previous episode's last message
     assert abs(first) >= e.scenario.pitch_limit and abs(last) >= e.scenario.pitch_limit
@@ -301,7 +302,7 @@ def test_fast_dm_control_and_gymnasium_paths_are_bit_identical(overrides):
         runs.append(rows)
     g = gymnasium.make(replication.GYM_ID, scenario="gazebo", actions="continuous", **overrides)
     g.unwrapped.dm_env.reseed(7)  # the same task random as env.load(seed=7)
-    g.unwrapped.dm_env.world.forget()
+    g.unwrapped.dm_env.state.forget()
     obs, _ = g.reset()
     rows, done = [], False
     for a in actions:

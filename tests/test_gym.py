@@ -9,8 +9,9 @@ from gymnasium.utils.env_checker import check_env as gym_check_env
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 import replication
-from replication import env, gym_env, scenarios
-from replication.scenarios import ScenarioError
+from replication import env
+from replication.world import gym_env, scenarios
+from replication.world.scenarios import ScenarioError
 
 
 def _make(**kwargs):

@@ -20,7 +20,8 @@ import warnings
 import numpy as np
 import pytest
 
-from replication import env, gym_env, model, parameters, pipeline, train
+from replication import env, parameters, pipeline, train
+from replication.world import gym_env, model
 from replication.agents import make_config
 from replication.runs import executors, spec, sweep
 from replication.validation import (

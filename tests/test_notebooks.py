@@ -16,7 +16,8 @@ import jupytext
 import pandas as pd
 import pytest
 
-from replication import paths, pipeline, recording, scenarios
+from replication import paths, pipeline, recording
+from replication.world import scenarios
 from replication.paper import experiments, settings
 
 pytestmark = pytest.mark.xdist_group("notebooks")

@@ -11,7 +11,8 @@ import mujoco
 import numpy as np
 import pytest
 
-from replication import env, model, scenarios
+from replication import env
+from replication.world import model, scenarios
 
 G = 9.81
 #: The CoM over the axle (``upright-com``), as an explicit override so these checks do not

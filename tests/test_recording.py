@@ -11,7 +11,8 @@ import pandas as pd
 import pytest
 import rerun.blueprint as rrb
 
-from replication import controllers, env, model, recording
+from replication import controllers, env, recording
+from replication.world import model
 from replication.agents import GreedyQTable, QLearningConfig
 
 RERUN = Path(sys.executable).parent / "rerun"

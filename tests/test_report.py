@@ -12,7 +12,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from replication import paths, scenarios
+from replication import paths
+from replication.world import scenarios
 from replication.analysis import measures, stats
 from replication.analysis.stats import Interval, verdict
 from replication.outputs import provenance, report
@@ -391,28 +392,6 @@ def test_the_physics_floor_counts_the_runs_computed_in_this_pipeline_run(tmp_pat
     assert md.read_text() == f"## Provenance\n\n- {line}\n- packages: x\n"
 
 
-def test_bare_step_timing_is_a_few_microseconds():
-    b = provenance.bare_step_us("learnable", iterations=2000, rounds=1)
-    assert 0.1 < b < 1000.0
-
-
-@pytest.mark.parametrize("scenario", ["learnable", "gazebo"])
-def test_the_bare_replay_is_the_physics_training_simulated(scenario):
-    e, episodes, zero = provenance.recorded_physics(scenario, 3000)
-    assert zero == (scenario == "gazebo")
-    assert len(episodes) >= 3
-    # each replayed episode ends where training's did, bit for bit
-    for start, targets, end in episodes[:3]:
-        assert targets
-        provenance.replay(e, [(start, targets, end)], zero)
-        assert np.array_equal(e.physics.data.qpos, end)
-    # without the velocity reset the replay would be other physics
-    if zero:
-        start, targets, end = episodes[0]
-        provenance.replay(e, [(start, targets, end)], False)
-        assert not np.array_equal(e.physics.data.qpos, end)
-
-
 def test_provenance_calls_a_change_to_results_no_uncommitted_change(tmp_path, monkeypatch):
     # A throwaway repository: one committed file of code and one under results/.
     def git(*args):
@@ -438,7 +417,7 @@ def test_the_pipeline_finishes_the_reports_floor_line_when_it_ran_the_report(tmp
     monkeypatch.setenv(paths.RESULTS_ENV, str(tmp_path))
     ran, finished = [], []
     monkeypatch.setattr(pipeline, "execute", lambda name, settings, stream=True: ran.append(name))
-    monkeypatch.setattr(pipeline.provenance, "bare_step_us", lambda scenario: 4.0)
+    monkeypatch.setattr(pipeline.speed, "bare_step_us", lambda scenario: 4.0)
     monkeypatch.setattr(pipeline.provenance, "floor", lambda log, wall_s: {"wall_s": wall_s})
     monkeypatch.setattr(pipeline.report, "update_floor", lambda fl: finished.append(fl) or True)
     pipeline.run(pipeline.PAPER_SETTINGS, only=[pipeline.REPORT_NOTEBOOK])

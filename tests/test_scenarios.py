@@ -4,8 +4,9 @@ import math
 
 import pytest
 
-from replication import env, scenarios
-from replication.scenarios import ScenarioError
+from replication import env
+from replication.world import scenarios
+from replication.world.scenarios import ScenarioError
 
 
 def test_registry_has_the_scenarios():
@@ -85,7 +86,7 @@ def test_shipped_mjcf_is_the_generated_one():
     """``replication/assets/balance_robot.xml`` (for viewers) is ``robot_xml()`` (URDF values)."""
     from pathlib import Path
 
-    from replication import model
+    from replication.world import model
 
-    shipped = Path(model.__file__).parent / "assets" / "balance_robot.xml"
-    assert shipped.read_text() == model.robot_xml(), "regenerate: python -m replication.model"
+    shipped = Path(model.__file__).parent.parent / "assets" / "balance_robot.xml"
+    assert shipped.read_text() == model.robot_xml(), "regenerate: python -m replication.world.model"

@@ -8,7 +8,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from replication import env, scenarios, train
+from replication import env, train
+from replication.world import scenarios
 from replication.agents import ConfigError
 
 SMALL = dict(scenario="learnable", episodes=30)

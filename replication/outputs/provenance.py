@@ -4,7 +4,8 @@ the pipeline's timings, and the pipeline's physics floor, for the report.
 The physics floor of a pipeline run is the time its runs' physics alone would take on
 its workers: ``F = N x B / W``, with N the MuJoCo steps of the runs it computed (each
 run counts its own, :attr:`replication.train.TrainResult.physics_steps`), B the time of
-one bare ``mj_step`` measured in the same run (:func:`bare_step_us`) and W the workers.
+one bare physics step measured in the same run by the compiled replay of
+:func:`replication.speed.bare_step_us`, and W the workers.
 ``wall / F`` says how far the pipeline is from it.
 """
 
@@ -22,12 +23,9 @@ import time
 from collections.abc import Mapping, Sequence
 from typing import Any
 
-import mujoco
-import numpy as np
 import pandas as pd
 
-from replication import env, paths
-from replication.agents import QLearningAgent, QLearningConfig
+from replication import paths
 from replication.runs import executors, store
 
 PACKAGES = (
@@ -109,93 +107,6 @@ def provenance(
         if fl is not None:
             out["floor"] = fl
     return out
-
-
-#: What a recorded episode start holds: everything the next step depends on (the solver's
-#: warm start included, so that a replay is the recorded physics bit for bit).
-_STATE = mujoco.mjtState.mjSTATE_INTEGRATION
-
-
-def recorded_physics(scenario: str, iterations: int):
-    """The physics a Q-learning run (the paper's learner and defaults, seed 0) simulates in
-    its first ``iterations`` iterations, as data a bare loop can replay.
-
-    Returns ``(e, episodes, zero)``: the environment, a list of ``(start state, servo
-    target of every physics step, end qpos)`` per finished episode, and whether each step
-    starts from zeroed velocities (the velocity reset of the authors' Gazebo world, whose
-    steps are recorded one by one, its drawn number per iteration).
-    """
-    e = env.load(scenario, seed=0)
-    data, world, m = e.physics.data, e.world, e.physics.model.ptr
-    episodes: list[tuple[np.ndarray, list[float], np.ndarray]] = []
-    current: list = []  # [start, targets] of the episode running
-    advance, reset = e.advance, e.reset_reading
-
-    def recorded_reset():
-        if current:
-            episodes.append((current[0], current[1], data.qpos.copy()))
-            current.clear()
-        r = reset()  # (a reset's own steps, a wait, are not recorded)
-        state = np.empty(mujoco.mj_stateSize(m, _STATE))
-        mujoco.mj_getState(m, data.ptr, state, _STATE)
-        current.extend([state, []])
-        return r
-
-    if world is None:
-
-        def recorded_advance(v):
-            out = advance(v)
-            current[1].extend([float(data.ctrl[0])] * e.scenario.control_period)
-            return out
-
-        e.advance = recorded_advance
-    else:
-        run = world.run
-
-        def recorded_run(n):  # the world's n steps, one at a time: the same steps
-            for _ in range(n):
-                run(1)
-                if current:
-                    current[1].append(float(data.ctrl[0]))
-
-        world.run = recorded_run
-        e.advance = lambda v: advance(v)  # a wrapper: the Python loop, which calls run
-    e.reset_reading = recorded_reset
-    agent = QLearningAgent(QLearningConfig(), np.random.default_rng(0), e.scenario.max_iterations)
-    episode = 0
-    while sum(len(t) for _, t, _ in episodes) < iterations:
-        agent.run_episode(e, episode, 1500)
-        episode += 1
-    return e, episodes, world is not None and world.velocity_reset
-
-
-def replay(e, episodes, zero: bool) -> float:
-    """Replays recorded physics (:func:`recorded_physics`) with ``mj_step`` alone: per
-    step the servo target, zeroed ``qvel`` if ``zero``; returns the seconds it took."""
-    data = e.physics.data
-    m, d, step, ctrl, qvel = e.physics.model.ptr, data.ptr, mujoco.mj_step, data.ctrl, data.qvel
-    t0 = time.perf_counter()
-    for start, targets, _ in episodes:
-        mujoco.mj_setState(m, d, start, _STATE)
-        for c in targets:
-            ctrl[0] = ctrl[1] = c
-            if zero:
-                qvel.fill(0.0)
-            step(m, d)
-    return time.perf_counter() - t0
-
-
-def bare_step_us(scenario: str = "learnable", iterations: int = 40_000, rounds: int = 3) -> float:
-    """B: microseconds per bare ``mj_step`` of a scenario's model, measured now, on the
-    kind of physics training simulates: :func:`recorded_physics` replayed by
-    :func:`replay` (as ``bench/train_speed.py``'s bare loop does) ``rounds`` times, the
-    fastest round counting (a floor). In the authors' Gazebo world that is its own
-    physics: every step from zeroed velocities, its drawn steps per iteration. About a
-    second.
-    """
-    e, episodes, zero = recorded_physics(scenario, iterations)
-    n = sum(len(t) for _, t, _ in episodes)
-    return min(replay(e, episodes, zero) for _ in range(rounds)) / n * 1e6
 
 
 def floor(log: Mapping[str, Any], wall_s: float | None = None, root=None) -> dict | None:

@@ -15,7 +15,8 @@ from typing import Any
 
 import pandas as pd
 
-from replication import authors, evidence, files, paths, scenarios
+from replication import authors, evidence, files, paths
+from replication.world import scenarios
 from replication.analysis.display import fmt
 from replication.analysis.measures import parting_across, run_summary
 from replication.analysis.stats import APPROX, MIN_SEEDS, N_BOOT, VERDICTS
@@ -324,7 +325,7 @@ def build(
         "## Paper vs code: every discrepancy, and the choice of each scenario",
         "",
         "From `shared/reference/original-setup.md`; scenario columns are read from "
-        "`replication.scenarios.REGISTRY`, agent choices from the agents' default configs.",
+        "`replication.world.scenarios.REGISTRY`, agent choices from the agents' default configs.",
         "",
         markdown_table(discrepancies.discrepancy_table()),
         "",

@@ -4,7 +4,7 @@ so no number in it can go stale.
 
 :data:`DISCREPANCIES` lists each discrepancy of ``shared/reference/original-setup.md`` and
 the field that decides it; :func:`discrepancy_table` reads every scenario's choice from
-:data:`replication.scenarios.REGISTRY` and the agents' defaults from their configs.
+:data:`replication.world.scenarios.REGISTRY` and the agents' defaults from their configs.
 :func:`deviation_evidence` states what each mechanism of ``gazebo`` (and each field in
 which ``learnable`` differs from ``paper``) does, from the ablation runs of notebook 05; :func:`timing_evidence` puts the
 random-policy episode lengths of :func:`replication.evidence.timing_table` beside the
@@ -17,7 +17,8 @@ import dataclasses
 
 import pandas as pd
 
-from replication import controllers, evidence, scenarios
+from replication import controllers, evidence
+from replication.world import scenarios
 from replication.agents import DQNConfig, QLearningConfig
 from replication.analysis.display import fmt, summarise
 
@@ -169,7 +170,7 @@ def _agent_default(name: str) -> str:
 def discrepancy_table() -> pd.DataFrame:
     """Each discrepancy, what decides it, and the choice of every registered scenario.
 
-    Scenario fields are read from :data:`replication.scenarios.REGISTRY` (one column per
+    Scenario fields are read from :data:`replication.world.scenarios.REGISTRY` (one column per
     scenario); agent fields do not depend on the scenario and show the agents' default
     configs (column ``default in code``), which every sweep uses unless a field is given;
     other fields (``module.NAME``) show that constant of ``replication.<module>``.
@@ -196,7 +197,7 @@ def discrepancy_table() -> pd.DataFrame:
 
 
 def deviation_evidence(ablation: pd.DataFrame | None, base: str = "learnable") -> pd.DataFrame:
-    """Per mechanism of ``base`` (:data:`replication.scenarios.ABLATIONS`) and per learner:
+    """Per mechanism of ``base`` (:data:`replication.world.scenarios.ABLATIONS`) and per learner:
     how the runs fare with it (``base``) and with it undone (the ablation variant).
 
     Args:

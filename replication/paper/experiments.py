@@ -18,7 +18,8 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from replication import controllers, files, parameters, paths, scenarios
+from replication import controllers, files, parameters, paths
+from replication.world import scenarios
 from replication import env as env_mod
 from replication.agents import STANDARD_DQN
 from replication.analysis import measures
@@ -104,7 +105,7 @@ def trained_policies(runs: Sequence[RunSpec]) -> dict[int, Any]:
 # --- scenarios and the ablation of `learnable` -----------------------------------------------
 def ablations(base: str = "learnable") -> dict[str, dict[str, Any]]:
     """``base`` as is, then with each of its mechanisms undone in turn
-    (:data:`replication.scenarios.ABLATIONS`).
+    (:data:`replication.world.scenarios.ABLATIONS`).
 
     Returns:
         variant label -> scenario overrides of ``base``: ``{"gazebo": {}, "gazebo, no

@@ -26,7 +26,8 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from replication import evidence, files, paths, scenarios
+from replication import evidence, files, paths
+from replication.world import scenarios
 from replication.analysis.stats import bootstrap
 from replication.paper import experiments
 

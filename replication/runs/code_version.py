@@ -1,8 +1,8 @@
 """The code part of a run's key: a hash of the behaviour of the modules that decide a run's
 numbers, not of their prose.
 
-A run's numbers are decided by the robot model, the scenarios, the Gazebo world, the task, the learners and
-the training loop (:data:`CODE_MODULES`). The hash is taken over each module's syntax tree
+A run's numbers are decided by the robot model, the scenarios, the world and its loops,
+the learners and the training loop (:data:`CODE_MODULES`). The hash is taken over each module's syntax tree
 with its prose removed -- docstrings (of modules, classes, functions and attributes: any
 statement that is a bare string) and the ``description=`` text of a scenario -- so that
 rewording a sentence reuses every cached run, while changing a number, a name or a line of
@@ -17,25 +17,30 @@ from __future__ import annotations
 
 import ast
 import hashlib
-import re
 from collections.abc import Mapping
 from pathlib import Path
 
-#: The package modules whose code decides what a run computes (physics, task, learners, loop).
+#: The package modules whose code decides what a run computes (physics, task, learners,
+#: loop), by dotted name under ``replication``.
 CODE_MODULES: tuple[str, ...] = (
-    "model",
-    "scenarios",
-    "gazebo",
+    "world.model",
+    "world.scenarios",
+    "world.jit",
+    "world.loops",
+    "world.gazebo",
+    "world.state",
+    "world.physics",
+    "world.task",
     "env",
-    "kernel",
+    "learners.common",
+    "learners.networks",
+    "learners.qlearning",
+    "learners.dqn",
     "agents",
     "train",
 )
-#: C sources of the package that decide a run's numbers (the learners' C loops), hashed
-#: as text without their comments.
-C_SOURCES: tuple[str, ...] = ("kernel.c",)
 #: Package modules imported by :data:`CODE_MODULES` that cannot change a run's numbers.
-NUMBER_NEUTRAL: tuple[str, ...] = ("validation",)
+NUMBER_NEUTRAL: tuple[str, ...] = ("validation", "files")
 #: Keyword arguments whose string values are prose (a scenario's one-line description).
 PROSE_KEYWORDS: frozenset[str] = frozenset({"description"})
 
@@ -74,19 +79,14 @@ def behaviour(source: str) -> str:
     return ast.dump(tree, annotate_fields=False, include_attributes=False)
 
 
-def sources(
-    names: tuple[str, ...] = CODE_MODULES, c: tuple[str, ...] = C_SOURCES
-) -> dict[str, str]:
-    """The source text of each named package module (``replication/<name>.py``) and of
-    each C source (``replication/<file>.c``, keyed by its file name)."""
-    out = {name: (_PACKAGE / f"{name}.py").read_text() for name in names}
-    return out | {name: (_PACKAGE / name).read_text() for name in c}
+def module_path(name: str) -> Path:
+    """The file of a package module by dotted name (``world.loops``)."""
+    return _PACKAGE.joinpath(*name.split(".")).with_suffix(".py")
 
 
-def c_behaviour(source: str) -> str:
-    """A C source without its comments and with its whitespace runs made one space."""
-    code = re.sub(r"/\*.*?\*/|//[^\n]*", " ", source, flags=re.S)
-    return " ".join(code.split())
+def sources(names: tuple[str, ...] = CODE_MODULES) -> dict[str, str]:
+    """The source text of each named package module."""
+    return {name: module_path(name).read_text() for name in names}
 
 
 def code_version(texts: Mapping[str, str]) -> str:
@@ -99,8 +99,7 @@ def code_version(texts: Mapping[str, str]) -> str:
     for name in sorted(texts):
         h.update(name.encode())
         h.update(b"\0")
-        text = texts[name]
-        h.update((c_behaviour(text) if name.endswith(".c") else behaviour(text)).encode())
+        h.update(behaviour(texts[name]).encode())
         h.update(b"\0")
     return h.hexdigest()[:16]
 

@@ -2,7 +2,7 @@
 
 A *run* is one call of the training loop: an agent config, a scenario, a number of
 episodes and a seed (:class:`RunSpec`). A spec holds the *resolved* objects -- the frozen
-agent config and the frozen :class:`~replication.scenarios.Scenario`, built and checked
+agent config and the frozen :class:`~replication.world.scenarios.Scenario`, built and checked
 once when the spec is made -- and, for labels and table columns, the scenario's registry
 name, its overrides and the agent fields named explicitly.
 
@@ -32,10 +32,10 @@ from typing import Any
 
 import numpy as np
 
-from replication import scenarios
+from replication.world import scenarios
 from replication.agents import AGENTS, DQNConfig, QLearningConfig, make_config
 from replication.runs.code_version import CODE_VERSION
-from replication.scenarios import Scenario
+from replication.world.scenarios import Scenario
 from replication.train import COLUMNS
 from replication.validation import (
     POSITIVE,

@@ -53,10 +53,11 @@ import gymnasium
 import numpy as np
 from gymnasium import spaces
 
-from replication import env as env_lib
-from replication.env import PAPER_ACTIONS
-from replication.scenarios import Scenario
-from replication.scenarios import get as get_scenario
+from replication.world import task as env_lib
+from replication.world.physics import quat_y_reading
+from replication.world.scenarios import Scenario
+from replication.world.scenarios import get as get_scenario
+from replication.world.task import PAPER_ACTIONS
 from replication.validation import (
     RENDER_HEIGHT,
     RENDER_WIDTH,
@@ -96,7 +97,7 @@ def pitch_bound(scenario: str | Scenario) -> float:
     if sc.pitch_reading == "true":
         return min(90.0, sc.pitch_limit + overshoot)
     # q_y = sin(theta / 2): a reading changes by at most half a true degree per degree
-    reading_range = env_lib.quat_y_reading(1.0)
+    reading_range = quat_y_reading(1.0)
     per_degree = reading_range * math.radians(0.5)
     return min(reading_range, sc.pitch_limit + overshoot * per_degree)
 
@@ -105,7 +106,7 @@ class BalanceRobotEnv(gymnasium.Env):
     """The paper's balance task for one scenario, as a Gymnasium environment.
 
     Args:
-        scenario: a registered scenario name or a :class:`~replication.scenarios.Scenario`
+        scenario: a registered scenario name or a :class:`~replication.world.scenarios.Scenario`
             (default ``learnable``, in which the paper's learners and PPO can balance).
         actions: ``"discrete"`` (the paper's 10 velocities), ``"continuous"`` (m/s) or
             ``"normalized"`` (-1..1, times 200 m/s).

@@ -33,7 +33,7 @@ import dataclasses
 from dataclasses import dataclass, field
 from typing import Any
 
-from replication import model
+from replication.world import model
 from replication.validation import (
     CONTROL_PERIOD,
     POSITIVE,
@@ -88,10 +88,10 @@ class Scenario:
     """Wheel torque limit, N m (diff-drive plugin ``wheelTorque`` 10)."""
     com_x: float = model.CHASSIS_COM_X_URDF
     """Chassis centre of mass along x from the box centre, m (URDF +0.0375, the
-    box's front face; over the axle is :data:`replication.model.COM_OVER_AXLE_X`)."""
+    box's front face; over the axle is :data:`replication.world.model.COM_OVER_AXLE_X`)."""
     servo_gain: float = model.DEFAULT_SERVO_GAIN
     """Wheel velocity-servo gain kv, N m per rad/s (not in the URDF; chosen by
-    measurement, see :mod:`replication.model`)."""
+    measurement, see :mod:`replication.world.model`)."""
 
     # --- the task ----------------------------------------------------------------------
     pitch_reading: str = "true"
@@ -105,7 +105,7 @@ class Scenario:
     max_iterations: int = 2000
     """Iteration cap per episode (paper: 2000)."""
 
-    # --- the authors' Gazebo world (see replication.gazebo) ----------------------------
+    # --- the authors' Gazebo world (see replication.world.gazebo) ----------------------------
     velocity_reset: bool = False
     """Zero every velocity (all of ``qvel``) before every physics step. The URDF the
     launch files spawn (``urdf/robot3.urdf.xacro``, the ``libgazebo_ros_planar_move.so``
@@ -175,7 +175,7 @@ class Scenario:
     @property
     def stepwise(self) -> bool:
         """True if an iteration must be simulated one physics step at a time
-        (:mod:`replication.gazebo`): any of the Gazebo-world fields is set."""
+        (:mod:`replication.world.gazebo`): any of the Gazebo-world fields is set."""
         return (
             self.velocity_reset
             or bool(self.steps_per_iteration)
@@ -279,7 +279,7 @@ PLUGIN_DEFAULT_TORQUE = 5.0
 #: starting from rest, ``kv dt / I_wheel = 146`` takes an unclipped joint to 99.3 % of
 #: its target within the step, as ODE's joint motor does; clipped, it applies the torque
 #: limit, as ODE applies ``fmax``. (Without the reset, gains above the explicit bound
-#: chatter: :mod:`replication.model`.)
+#: chatter: :mod:`replication.world.model`.)
 GAZEBO_SERVO_GAIN = 10.0
 
 GAZEBO = Scenario(

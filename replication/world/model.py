@@ -190,7 +190,7 @@ def robot_xml(params: ModelParams = ModelParams()) -> str:
 """
 
 
-if __name__ == "__main__":  # python -m replication.model: rewrite the shipped MJCF
-    out = Path(__file__).parent / "assets" / "balance_robot.xml"
+if __name__ == "__main__":  # python -m replication.world.model: rewrite the shipped MJCF
+    out = Path(__file__).parent.parent / "assets" / "balance_robot.xml"
     out.write_text(robot_xml())
     print(f"wrote {out}")
