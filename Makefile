@@ -46,10 +46,11 @@ format: $(STAMP)  ## ruff format + autofix
 lock:  ## regenerate environment.lock from pyproject.toml
 	$(PYTHON) tools/lock.py
 
-bench: $(STAMP)  ## speed benchmarks (ratios measured side by side; about half an hour)
+bench: $(STAMP)  ## speed benchmarks (ratios measured side by side; about half an hour; run it alone)
+	$(PY) bench/compile_time.py
 	$(PY) bench/env_speed.py
 	$(PY) bench/train_speed.py --scenario learnable
-	$(PY) bench/train_speed.py --scenario original-code
+	$(PY) bench/train_speed.py --scenario gazebo
 
 # Optional engine cross-check (not part of test or replicate): the URDF robot in ODE, the
 # engine Gazebo classic ran (Debian's python3-pyode under the system python), against the

@@ -41,8 +41,8 @@ from replication.learners.qlearning import (
     QLearningAgent,
     QLearningConfig,
 )
-from replication.validation import ConfigError, check_names
 from replication.validation import Choice as _Choice
+from replication.validation import ConfigError, check_names
 from replication.world.task import PAPER_ACTIONS
 
 AGENTS = {"qlearning": QLearningConfig, "dqn": DQNConfig}

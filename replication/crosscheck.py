@@ -4,8 +4,9 @@ The authors' Gazebo world resets every link's velocity to zero before each physi
 (``gazebo_ros_planar_move`` on an unused ``cmd_vel2``; ``shared/reference/original-setup.md``,
 "The second drive plugin"). ``tools/ode_crosscheck.py`` builds the URDF robot in ODE, the
 engine Gazebo classic ran, with Gazebo's settings; this module measures the same things
-with the project's own MuJoCo model, steps it with ``mujoco.mj_step`` directly (the
-velocity reset is ``qvel[:] = 0`` before each step), and prints one table::
+with the project's own MuJoCo model, one physics step per iteration of the environment's
+own world (its velocity reset is the planar-move plugin's: every ``qvel`` zeroed before
+each step), and prints one table::
 
     measurement | ODE | MuJoCo | ratio (ODE / MuJoCo)
 
@@ -75,9 +76,18 @@ PROTOCOL = {
 STIFF_SERVO_GAIN = 2.0
 
 
-def make_env(torque_limit: float, **overrides) -> env.BalanceEnvironment:
-    """The project's environment for the cross-check at a wheel torque limit."""
-    return env.load(SCENARIO, seed=0, **{**OVERRIDES, "torque_limit": torque_limit, **overrides})
+def make_env(
+    torque_limit: float, velocity_reset: bool = True, **overrides
+) -> env.BalanceEnvironment:
+    """The project's environment for the cross-check at a wheel torque limit: one physics
+    step per iteration, commands acting at once, with or without the velocity reset."""
+    fields = {
+        **OVERRIDES,
+        "torque_limit": torque_limit,
+        "velocity_reset": velocity_reset,
+        **overrides,
+    }
+    return env.load(SCENARIO, seed=0, **fields)
 
 
 def start(e: env.BalanceEnvironment, tilt_deg: float = 0.0) -> None:
@@ -85,14 +95,6 @@ def start(e: env.BalanceEnvironment, tilt_deg: float = 0.0) -> None:
     e.reset_reading()
     e.physics.set_pitch(tilt_deg)
     e.physics.after_reset()
-
-
-def step(e: env.BalanceEnvironment, velocity_reset: bool) -> None:
-    """One physics step; with ``velocity_reset`` every velocity is zeroed first."""
-    m, d = e.physics.model.ptr, e.physics.data.ptr
-    if velocity_reset:
-        d.qvel[:] = 0.0
-    mujoco.mj_step(m, d)
 
 
 def _quat_y(e: env.BalanceEnvironment) -> float:
@@ -119,10 +121,9 @@ def quantum(
 ) -> dict:
     """Per-step change of the chassis quaternion y with the velocity reset, command v."""
     start(e, 0.0)
-    e.physics.data.ctrl[:] = v / model.WHEEL_RADIUS
     qy = [_quat_y(e)]
     for _ in range(steps):
-        step(e, velocity_reset=True)
+        e.advance(v)
         qy.append(_quat_y(e))
     dq = np.diff(qy)
     return {**_stats(dq[skip:]), "first": [float(x) for x in dq[:skip]]}
@@ -137,7 +138,7 @@ def fall_steps(
     """Free dynamics, target 0: steps until |true pitch| > ``limit`` (``cap`` if never)."""
     start(e, tilt)
     for n in range(1, cap + 1):
-        step(e, velocity_reset=False)
+        e.advance(0.0)
         if abs(e.physics.pitch()) > limit:
             return n
     return cap
@@ -160,7 +161,7 @@ def measure(quick: bool = False) -> dict:
         gravity[f"{fmax:g}"] = {"fmax": fmax, **quantum(e, 0.0)}
     falls = {}
     if not quick:
-        e = make_env(PROTOCOL["fall_torque"])
+        e = make_env(PROTOCOL["fall_torque"], velocity_reset=False)
         falls = {f"{t:+g}": fall_steps(e, t) for t in PROTOCOL["tilts"]}
     e = make_env(5.0)
     sc = e.scenario

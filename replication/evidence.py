@@ -26,9 +26,9 @@ import numpy as np
 import pandas as pd
 
 from replication import authors
-from replication.world import scenarios
 from replication import env as env_mod
 from replication.env import PAPER_ACTIONS
+from replication.world import scenarios
 
 #: The random early episodes of the authors' DQN log (``SelfBalanceDeepRLQ.ipynb``).
 AUTHORS_RANDOM_EPISODES = (28, 215)

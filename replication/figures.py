@@ -44,12 +44,14 @@ from matplotlib.patches import Ellipse, FancyArrowPatch, FancyBboxPatch  # noqa:
 
 from replication import env as env_mod  # noqa: E402
 from replication import files, paths  # noqa: E402
-from replication.world import scenarios  # noqa: E402
-from replication.world import model
 from replication.agents import DQNConfig, layer_shapes  # noqa: E402
 from replication.analysis import measures  # noqa: E402
 from replication.analysis.stats import CI_LEVEL, bootstrap  # noqa: E402
 from replication.env import PAPER_ACTIONS  # noqa: E402
+from replication.world import (
+    model,
+    scenarios,  # noqa: E402
+)
 
 #: Bootstrap resamples for the figures' intervals (per episode; the claims use more).
 N_BOOT = 1000

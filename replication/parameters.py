@@ -29,7 +29,6 @@ from typing import Any
 
 import yaml
 
-from replication.world import scenarios
 from replication.validation import (
     ALPHA,
     GAMMA,
@@ -45,6 +44,7 @@ from replication.validation import (
     ParameterError,
     unknown,
 )
+from replication.world import scenarios
 
 _SCENARIO = Choice(scenarios.names())
 _SWITCH = Integer(lo=0)  # a count or period where 0 is off

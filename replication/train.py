@@ -37,8 +37,8 @@ from replication.agents import (
     make_config,
 )
 from replication.learners import dqn as dqn_mod
-from replication.world.scenarios import Scenario, get
 from replication.validation import POSITIVE, SEED, ConfigError, OrNone, fail
+from replication.world.scenarios import Scenario, get
 
 COLUMNS = (
     "episode",
@@ -274,7 +274,15 @@ class _Training:
         steps = self.env.physics.steps_taken()
         recorded = self.env.state.recorded() if self.env.state.trace.size else None
         return TrainResult(
-            table, ag.state_dict(), r.config, r.scenario, r.seed, self.diverged_at, ag, steps, recorded
+            table,
+            ag.state_dict(),
+            r.config,
+            r.scenario,
+            r.seed,
+            self.diverged_at,
+            ag,
+            steps,
+            recorded,
         )
 
 

@@ -2,13 +2,11 @@
 
 import numpy as np
 import pytest
+import reference
 import torch
 
 from replication import agents
 from replication import env as env_mod
-from replication.learners import networks
-
-import reference
 from replication.agents import (
     ConfigError,
     Discretiser,
@@ -18,6 +16,7 @@ from replication.agents import (
     QLearningAgent,
     QLearningConfig,
 )
+from replication.learners import networks
 
 
 def qagent(**fields) -> QLearningAgent:
@@ -86,7 +85,6 @@ def test_policy_follows_the_argmax_and_keeps_ties():
     assert ag.pi[5] == 0
     ag.update(5, 3, 0.0, 0)  # a tie at 0 keeps the incumbent
     assert ag.pi[5] == 0
-
 
 
 # --- the episodes: the compiled loops against Algorithm 1 step by step ------------------
@@ -224,7 +222,6 @@ def test_replay_is_a_ring_and_samples_distinct_stored_items():
     for i in range(10):
         a.add(float(i), 0, 1.0, 0.0, False)
     assert a.sample(np.random.default_rng(7), 4).tolist() == [6, 5, 9, 8]
-
 
 
 def test_greedy_segments_equal_the_forward_pass():

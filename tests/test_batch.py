@@ -8,9 +8,9 @@ import pytest
 import torch
 
 from replication import agents, train
-from replication.world import scenarios
 from replication.agents import STANDARD_DQN, DQNAgent, DQNConfig, make_config
 from replication.learners import dqn, networks
+from replication.world import scenarios
 
 SC = scenarios.get("learnable", max_iterations=200)
 CONFIGS = {

@@ -77,13 +77,21 @@ def _package_imports(source: str) -> set[str]:
     (``from replication.world import loops`` -> ``world.loops``)."""
     out = set()
     for node in ast.walk(ast.parse(source)):
-        if isinstance(node, ast.ImportFrom) and node.module and node.module.startswith("replication"):
+        if (
+            isinstance(node, ast.ImportFrom)
+            and node.module
+            and node.module.startswith("replication")
+        ):
             base = node.module.removeprefix("replication").lstrip(".")
             for a in node.names:
                 name = f"{base}.{a.name}" if base else a.name
                 out.add(name if cv.module_path(name).is_file() else base)
         elif isinstance(node, ast.Import):
-            out |= {a.name.removeprefix("replication.") for a in node.names if a.name.startswith("replication.")}
+            out |= {
+                a.name.removeprefix("replication.")
+                for a in node.names
+                if a.name.startswith("replication.")
+            }
     return out
 
 

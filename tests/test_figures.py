@@ -13,8 +13,8 @@ import pytest
 from matplotlib.collections import PolyCollection
 
 from replication import figures
-from replication.world import scenarios
 from replication.agents import DQNConfig
+from replication.world import scenarios
 
 CAP = 200
 

@@ -21,7 +21,6 @@ import numpy as np
 import pytest
 
 from replication import env, parameters, pipeline, train
-from replication.world import gym_env, model
 from replication.agents import make_config
 from replication.runs import executors, spec, sweep
 from replication.validation import (
@@ -34,6 +33,7 @@ from replication.validation import (
     SettingError,
     SweepError,
 )
+from replication.world import gym_env, model
 
 TINY = {"scenario": "learnable", "episodes": 5, "iterations": 50}
 

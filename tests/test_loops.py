@@ -11,17 +11,19 @@ import sys
 from pathlib import Path
 
 import numpy as np
-import pandas as pd
 import pytest
 
 from replication import env, train
-from replication.agents import STANDARD_DQN, make_config
+from replication.agents import STANDARD_DQN
 from replication.world import jit, loops
 
 COLS = [c for c in train.COLUMNS if c != "wall_time_s"]
 LEARNERS = {
     "qlearning": ("qlearning", {"alpha": 0.8}),
-    "qlearning, rate bins, Eq. 1": ("qlearning", {"rate_edges": [-30.0, 0.0, 30.0], "update_rule": "paper"}),
+    "qlearning, rate bins, Eq. 1": (
+        "qlearning",
+        {"rate_edges": [-30.0, 0.0, 30.0], "update_rule": "paper"},
+    ),
     "dqn authors": ("dqn", {"hidden": [8, 8], "gamma": 0.9, "alpha": 0.7, "prefill": 200}),
     "dqn standard, per-step updates": (
         "dqn",
@@ -29,7 +31,12 @@ LEARNERS = {
     ),
 }
 #: The Gazebo world with its other mechanisms: fixed steps, a hold, a reset with a wait.
-GAZEBO_WAIT = {"steps_per_iteration": [], "command_hold": 0.1, "stale_first_reading": None, "reset_wait": 0.5}
+GAZEBO_WAIT = {
+    "steps_per_iteration": [],
+    "command_hold": 0.1,
+    "stale_first_reading": None,
+    "reset_wait": 0.5,
+}
 
 SCRIPT = r"""
 import io, json, sys
@@ -50,7 +57,11 @@ print(json.dumps(out))
 def _run(args, **environ) -> dict:
     env_vars = {**os.environ, **environ}
     proc = subprocess.run(
-        [sys.executable, "-c", SCRIPT, json.dumps(args)], capture_output=True, text=True, env=env_vars, timeout=600
+        [sys.executable, "-c", SCRIPT, json.dumps(args)],
+        capture_output=True,
+        text=True,
+        env=env_vars,
+        timeout=600,
     )
     assert proc.returncode == 0, proc.stderr[-3000:]
     return json.loads(proc.stdout.strip().splitlines()[-1]) | {"stderr": proc.stderr}
@@ -99,7 +110,9 @@ def test_the_compiled_loops_step_the_bindings_own_libmujoco():
 def test_replication_kernel_takes_only_its_stated_values(value):
     proc = subprocess.run(
         [sys.executable, "-c", "import replication.world.loops"],
-        capture_output=True, text=True, env={**os.environ, "REPLICATION_KERNEL": value},
+        capture_output=True,
+        text=True,
+        env={**os.environ, "REPLICATION_KERNEL": value},
     )
     assert proc.returncode != 0
     assert "REPLICATION_KERNEL" in proc.stderr and "'auto'" in proc.stderr and "'0'" in proc.stderr
@@ -108,7 +121,9 @@ def test_replication_kernel_takes_only_its_stated_values(value):
 def test_an_empty_replication_cache_is_refused():
     proc = subprocess.run(
         [sys.executable, "-c", "import replication.world.loops"],
-        capture_output=True, text=True, env={**os.environ, "REPLICATION_CACHE": ""},
+        capture_output=True,
+        text=True,
+        env={**os.environ, "REPLICATION_CACHE": ""},
     )
     assert proc.returncode != 0 and "REPLICATION_CACHE" in proc.stderr
 
@@ -121,7 +136,9 @@ def _cache_run(cache: Path, **extra) -> subprocess.CompletedProcess:
         "print(loops.MODE, int(r.table['length'].sum()))"
     )
     environ = {**os.environ, "REPLICATION_CACHE": str(cache), **extra}
-    return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=environ, timeout=600)
+    return subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, env=environ, timeout=600
+    )
 
 
 @pytest.fixture(scope="module")
@@ -137,7 +154,9 @@ def _cache_files(cache: Path) -> list[Path]:
     return sorted(p for p in cache.rglob("*.nbc"))
 
 
-@pytest.mark.parametrize("damage", ["truncate", "flip", "empty", "symlink", "fifo", "extra", "manifest"])
+@pytest.mark.parametrize(
+    "damage", ["truncate", "flip", "empty", "symlink", "fifo", "extra", "manifest"]
+)
 def test_a_damaged_cache_is_quarantined_named_and_rebuilt(built, tmp_path, damage):
     src, expected = built
     cache = tmp_path / "cache"
@@ -192,7 +211,13 @@ def test_two_processes_building_at_once_both_load_a_whole_cache(tmp_path):
     )
     environ = {**os.environ, "REPLICATION_CACHE": str(cache)}
     procs = [
-        subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=environ, text=True)
+        subprocess.Popen(
+            [sys.executable, "-c", code],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            env=environ,
+            text=True,
+        )
         for _ in range(2)
     ]
     outs = [p.communicate(timeout=600) for p in procs]

@@ -17,8 +17,8 @@ import pandas as pd
 import pytest
 
 from replication import paths, pipeline, recording
-from replication.world import scenarios
 from replication.paper import experiments, settings
+from replication.world import scenarios
 
 pytestmark = pytest.mark.xdist_group("notebooks")
 

@@ -12,8 +12,8 @@ import pytest
 import rerun.blueprint as rrb
 
 from replication import controllers, env, recording
-from replication.world import model
 from replication.agents import GreedyQTable, QLearningConfig
+from replication.world import model
 
 RERUN = Path(sys.executable).parent / "rerun"
 CAP = 60  # iterations per rollout: small recordings

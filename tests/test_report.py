@@ -13,12 +13,12 @@ import pandas as pd
 import pytest
 
 from replication import paths
-from replication.world import scenarios
 from replication.analysis import measures, stats
 from replication.analysis.stats import Interval, verdict
 from replication.outputs import provenance, report
 from replication.paper import claims as paper_claims
 from replication.paper import discrepancies, experiments, verdicts
+from replication.world import scenarios
 
 CAP = 100  # fixture runs use a 100-iteration cap: the paper's rewards scale by 100/2000
 EPISODES = 1500

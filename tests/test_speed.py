@@ -39,7 +39,10 @@ def test_without_the_velocity_reset_the_replay_is_other_physics():
 def test_every_physics_step_of_a_training_run_is_recorded():
     # a DQN run in the Gazebo world (drawn steps, a reset's stale reading) and one with
     # per-step updates: the recording holds exactly the steps the run took
-    for fields in ({"hidden": (8, 8), "prefill": 50}, {"hidden": (8, 8), "prefill": 50, "updates_per_step": 1, "batch": 20}):
+    for fields in (
+        {"hidden": (8, 8), "prefill": 50},
+        {"hidden": (8, 8), "prefill": 50, "updates_per_step": 1, "batch": 20},
+    ):
         run = train.Run(make_config("dqn", **fields), env.get("gazebo", max_iterations=60), 6, 2)
         result = train.run_batch([run], record=10**6)[0]
         rec = speed.Recording(run.scenario, *result.physics_record)

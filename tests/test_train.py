@@ -9,8 +9,8 @@ import pandas as pd
 import pytest
 
 from replication import env, train
-from replication.world import scenarios
 from replication.agents import ConfigError
+from replication.world import scenarios
 
 SMALL = dict(scenario="learnable", episodes=30)
 

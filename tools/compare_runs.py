@@ -24,7 +24,16 @@ import numpy as np
 import pandas as pd
 import torch
 
-EPISODE_COLUMNS = ["episode", "return", "length", "terminated", "truncated", "epsilon", "loss", "diverged"]
+EPISODE_COLUMNS = [
+    "episode",
+    "return",
+    "length",
+    "terminated",
+    "truncated",
+    "epsilon",
+    "loss",
+    "diverged",
+]
 
 
 def _identity(config: dict) -> str:
@@ -55,7 +64,10 @@ def _table(d: Path) -> pd.DataFrame:
 def compare(old: Path, new: Path) -> tuple[int, int, list[str]]:
     """(runs compared, runs identical, differences)."""
     a, b = index(old), index(new)
-    problems = [f"missing in {new}: {json.loads(k)['kind']} run {a[k].name}" for k in sorted(set(a) - set(b))]
+    problems = [
+        f"missing in {new}: {json.loads(k)['kind']} run {a[k].name}"
+        for k in sorted(set(a) - set(b))
+    ]
     same = 0
     for k in sorted(set(a) & set(b)):
         da, db = a[k], b[k]
@@ -79,7 +91,10 @@ def check_data_by_config(data: Path, old: Path, new: Path) -> tuple[int, list[st
         table = pd.read_parquet(f)
         # a run can appear under several labels (05's variants that are one scenario):
         # one group per run and label
-        labels = ["key", *[c for c in table.columns if c not in (*EPISODE_COLUMNS, "key", "wall_time_s")]]
+        labels = [
+            "key",
+            *[c for c in table.columns if c not in (*EPISODE_COLUMNS, "key", "wall_time_s")],
+        ]
         for label, rows in table.astype({c: str for c in labels}).groupby(labels, sort=False):
             key = label[0]
             n += 1
@@ -99,10 +114,14 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--data", type=Path, help="committed tidy tables (results/data) to check too")
     a = p.parse_args(argv)
     n, same, problems = compare(a.old, a.new)
-    print(f"runs in {a.old}: {len(index(a.old))}; compared: {n}; tables and states identical: {same}")
+    print(
+        f"runs in {a.old}: {len(index(a.old))}; compared: {n}; tables and states identical: {same}"
+    )
     if a.data is not None:
         m, more = check_data_by_config(a.data, a.old, a.new)
-        print(f"run tables in {a.data}/*_episodes.parquet: {m}; identical to the new store: {m - len(more)}")
+        print(
+            f"run tables in {a.data}/*_episodes.parquet: {m}; identical to the new store: {m - len(more)}"
+        )
         problems += more
     for q in problems:
         print(q)

@@ -125,8 +125,16 @@ class Episode:
     little; a uniform at most epsilon picks the random action (epsilon then shrinks).
     """
 
-    def __init__(self, e, cfg: LearnerConfig, rng: np.random.Generator, epsilon: float,
-                 number: int, episodes: int, target: float):
+    def __init__(
+        self,
+        e,
+        cfg: LearnerConfig,
+        rng: np.random.Generator,
+        epsilon: float,
+        number: int,
+        episodes: int,
+        target: float,
+    ):
         self.env, self.rng, self.n_actions = e, rng, len(cfg.actions)
         self.record = np.zeros(1, loops.EPISODE).view(np.recarray)
         ep = self.ep = self.record[0]
@@ -150,8 +158,9 @@ class Episode:
                 self.ra[:] = self.rng.integers(0, self.n_actions, RANDOM_CHUNK)
                 ep.k = 0
             state.ensure_draws()
-            status = loop(state.record, state.physics, self.record, self.u, self.ra,
-                          self.commands, *arrays)
+            status = loop(
+                state.record, state.physics, self.record, self.u, self.ra, self.commands, *arrays
+            )
             if status != loops.RUNNING or ep.paused:
                 return int(status)
 

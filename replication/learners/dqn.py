@@ -26,7 +26,16 @@ from replication.learners.networks import (
     initial_parameters,
     weights_of,
 )
-from replication.validation import POSITIVE, Bound, Choice, ConfigError, Integer, ListOf, Number, fail
+from replication.validation import (
+    POSITIVE,
+    Bound,
+    Choice,
+    ConfigError,
+    Integer,
+    ListOf,
+    Number,
+    fail,
+)
 from replication.world import loops
 
 DQN_TARGETS = ("authors", "standard")
@@ -243,7 +252,9 @@ class DQNAgent:
         self.loss = float("nan")
         self.steps = 0
         flat = initial_parameters(cfg.hidden, len(cfg.actions), generator)
-        self.nets = StackedNetworks(batch_key(cfg), [StackedNetworks.new_row(flat, cfg.lr, cfg.alpha, cfg.gamma)])
+        self.nets = StackedNetworks(
+            batch_key(cfg), [StackedNetworks.new_row(flat, cfg.lr, cfg.alpha, cfg.gamma)]
+        )
         self.row = 0
         self.refresh_policy()
 
@@ -367,7 +378,9 @@ def update(agents: Sequence[DQNAgent], counts: Sequence[int]) -> None:
     minibatch; all of one stack), every run's k-th update as one computation; then the
     greedy segments of every updated run whose weights are finite."""
     todo = [
-        (a, n) for a, n in zip(agents, counts, strict=True) if n > 0 and a.memory.size >= a.cfg.batch
+        (a, n)
+        for a, n in zip(agents, counts, strict=True)
+        if n > 0 and a.memory.size >= a.cfg.batch
     ]
     if not todo:
         return
@@ -378,15 +391,14 @@ def update(agents: Sequence[DQNAgent], counts: Sequence[int]) -> None:
         members, n = [a for a, _ in todo], counts.pop()
         drawn = [a.minibatches(n) for a in members]
         for k in range(len(drawn[0][0])):
-            batch = tuple(
-                torch.from_numpy(np.stack([d[f][k] for d in drawn])) for f in range(5)
-            )
+            batch = tuple(torch.from_numpy(np.stack([d[f][k] for d in drawn])) for f in range(5))
             _step(nets, members, batch)
     else:
         for k in range(max(n for _, n in todo)):
             members = [a for a, n in todo if n > k]
             batch = tuple(
-                torch.from_numpy(np.stack(f)) for f in zip(*(a.minibatches(1) for a in members), strict=True)
+                torch.from_numpy(np.stack(f))
+                for f in zip(*(a.minibatches(1) for a in members), strict=True)
             )
             _step(nets, members, tuple(t[:, 0] for t in batch))
     for a, _ in todo:
@@ -408,7 +420,9 @@ def end_episode(agents: Sequence[DQNAgent], episode: int) -> None:
     if not agents:
         return
     update(agents, [a.cfg.updates_per_episode for a in agents])
-    due = [a.row for a in agents if a.cfg.target_update and (episode + 1) % a.cfg.target_update == 0]
+    due = [
+        a.row for a in agents if a.cfg.target_update and (episode + 1) % a.cfg.target_update == 0
+    ]
     if due:
         agents[0].nets.copy_target(due)
 

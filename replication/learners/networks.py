@@ -180,8 +180,16 @@ class StackedNetworks:
     def new_row(flat: torch.Tensor, lr: float, alpha: float, gamma: float) -> dict:
         """A fresh row: initial parameters ``flat`` (P,), no Adam step yet."""
         zero = torch.zeros_like(flat)
-        return {"flat": flat, "m": zero, "v": zero.clone(), "target": flat.clone(),
-                "adam_steps": 0, "lr": lr, "alpha": alpha, "gamma": gamma}
+        return {
+            "flat": flat,
+            "m": zero,
+            "v": zero.clone(),
+            "target": flat.clone(),
+            "adam_steps": 0,
+            "lr": lr,
+            "alpha": alpha,
+            "gamma": gamma,
+        }
 
     def __len__(self) -> int:
         return self.flat.shape[0]
@@ -223,7 +231,9 @@ class StackedNetworks:
     def state_dict(self, i: int) -> dict[str, torch.Tensor]:
         """Row ``i``'s network in the saved form (:func:`state_dict_keys`)."""
         out = {}
-        for (wk, bk), (w, b) in zip(state_dict_keys(len(self.shapes)), self.numpy_weights(i), strict=True):
+        for (wk, bk), (w, b) in zip(
+            state_dict_keys(len(self.shapes)), self.numpy_weights(i), strict=True
+        ):
             out[wk] = torch.from_numpy(w.copy())
             out[bk] = torch.from_numpy(b.copy())
         return out
@@ -287,7 +297,9 @@ class StackedNetworks:
         idx = None if full else torch.tensor(list(rows))
         # Targets from the weights before the fit, as Keras computes them.
         x, y, (q, hs) = self.targets(idx, batch)
-        flat, m, v = (self.flat, self.m, self.v) if full else (t[idx] for t in (self.flat, self.m, self.v))
+        flat, m, v = (
+            (self.flat, self.m, self.v) if full else (t[idx] for t in (self.flat, self.m, self.v))
+        )
         stack = layers(flat, self.shapes)
         b1, b2 = ADAM_BETAS
         fit = self.fit_batch

@@ -110,7 +110,9 @@ class QLearningAgent:
     def update(self, s: int, a: int, reward: float, s_next: int | None) -> None:
         """One update of Q(s, a) as Algorithm 1 reads; ``s_next=None`` is the terminal
         (penalty) update (:func:`replication.world.loops.q_update`)."""
-        loops.q_update(self.disc.table, self.q, self.pi, s, a, reward, -1 if s_next is None else s_next)
+        loops.q_update(
+            self.disc.table, self.q, self.pi, s, a, reward, -1 if s_next is None else s_next
+        )
 
     def run_episode(self, e, episode: int, episodes: int) -> tuple[int, bool, bool]:
         """One training episode on environment ``e``; returns (length, terminated, truncated)."""

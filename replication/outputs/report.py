@@ -16,13 +16,13 @@ from typing import Any
 import pandas as pd
 
 from replication import authors, evidence, files, paths
-from replication.world import scenarios
 from replication.analysis.display import fmt
 from replication.analysis.measures import parting_across, run_summary
 from replication.analysis.stats import APPROX, MIN_SEEDS, N_BOOT, VERDICTS
 from replication.outputs import provenance
 from replication.paper import discrepancies, match
 from replication.paper.settings import ITERATIONS
+from replication.world import scenarios
 
 
 def markdown_table(df: pd.DataFrame) -> str:

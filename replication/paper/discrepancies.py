@@ -18,9 +18,9 @@ import dataclasses
 import pandas as pd
 
 from replication import controllers, evidence
-from replication.world import scenarios
 from replication.agents import DQNConfig, QLearningConfig
 from replication.analysis.display import fmt, summarise
+from replication.world import scenarios
 
 #: Every paper-vs-code discrepancy of ``shared/reference/original-setup.md``, and the field
 #: that decides it (``scenario.<field>``, ``agent.<field>`` or ``<module>.<NAME>``).

@@ -19,7 +19,6 @@ import numpy as np
 import pandas as pd
 
 from replication import controllers, files, parameters, paths
-from replication.world import scenarios
 from replication import env as env_mod
 from replication.agents import STANDARD_DQN
 from replication.analysis import measures
@@ -34,6 +33,7 @@ from replication.rollout import rollout
 from replication.runs import store
 from replication.runs.spec import RunSpec, grid
 from replication.runs.sweep import run_sweep
+from replication.world import scenarios
 
 #: The learners compared across scenarios (notebook 05): the best of each family at the
 #: paper's settings, and the DQN again with the standard options. The first two are also

@@ -27,9 +27,9 @@ import numpy as np
 import pandas as pd
 
 from replication import evidence, files, paths
-from replication.world import scenarios
 from replication.analysis.stats import bootstrap
 from replication.paper import experiments
+from replication.world import scenarios
 
 #: Each fingerprint: (where it is measured, what it is). ``prefill``: on a 1000-iteration
 #: random walk without reset; ``log``: on the episodes of the authors' DQN configuration.

@@ -32,10 +32,8 @@ from typing import Any
 
 import numpy as np
 
-from replication.world import scenarios
 from replication.agents import AGENTS, DQNConfig, QLearningConfig, make_config
 from replication.runs.code_version import CODE_VERSION
-from replication.world.scenarios import Scenario
 from replication.train import COLUMNS
 from replication.validation import (
     POSITIVE,
@@ -46,6 +44,8 @@ from replication.validation import (
     SweepError,
     fail,
 )
+from replication.world import scenarios
+from replication.world.scenarios import Scenario
 
 #: The per-episode columns of a run's table (defined by the training loop); config
 #: columns that would collide with them are prefixed ``agent_``.

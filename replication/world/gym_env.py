@@ -53,11 +53,6 @@ import gymnasium
 import numpy as np
 from gymnasium import spaces
 
-from replication.world import task as env_lib
-from replication.world.physics import quat_y_reading
-from replication.world.scenarios import Scenario
-from replication.world.scenarios import get as get_scenario
-from replication.world.task import PAPER_ACTIONS
 from replication.validation import (
     RENDER_HEIGHT,
     RENDER_WIDTH,
@@ -67,6 +62,11 @@ from replication.validation import (
     ReplicationError,
     fail,
 )
+from replication.world import task as env_lib
+from replication.world.physics import quat_y_reading
+from replication.world.scenarios import Scenario
+from replication.world.scenarios import get as get_scenario
+from replication.world.task import PAPER_ACTIONS
 
 #: The paper's action set: wheel velocities in m/s (Section IV, "10 actions").
 ACTION_KINDS = ("discrete", "continuous", "normalized")

@@ -16,7 +16,8 @@ runs Python. Any other value is refused, naming these.
 
 The cache: numba writes its compiled code (index and object files, pickled) into a
 directory of its own, ``<cache root>/loops-<key>``, where the key hashes the loops'
-source, numba's and llvmlite's versions, Python's and the CPU's name and features. The
+source and its place on disk, numba's and llvmlite's versions, Python's and the CPU's
+name and features. The
 directory is built under a temporary name, every file flushed to disk, a
 ``manifest.json`` of each file's size and SHA-256 written last, and then renamed into
 place, so a reader sees a whole cache or none. Before a process loads it, every file is
@@ -33,7 +34,6 @@ import hashlib
 import json
 import os
 import platform
-import sys
 import time
 import warnings
 from collections.abc import Callable, MutableMapping
@@ -72,7 +72,12 @@ def mode() -> str:
     if value is None:
         return "auto"
     if value not in MODES:
-        fail(SettingError, ENV, value, "one of 'auto' (or unset), '1' (compiled, else an error), '0' (Python)")
+        fail(
+            SettingError,
+            ENV,
+            value,
+            "one of 'auto' (or unset), '1' (compiled, else an error), '0' (Python)",
+        )
     return value
 
 
@@ -85,7 +90,9 @@ def cache_root() -> Path:
     value = os.environ.get(CACHE_ENV)
     if value is not None:
         if not value.strip():
-            fail(SettingError, CACHE_ENV, value, "a directory path (unset for ~/.cache/replication)")
+            fail(
+                SettingError, CACHE_ENV, value, "a directory path (unset for ~/.cache/replication)"
+            )
         return Path(value).expanduser().resolve()
     base = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
     return (Path(base) / "replication").expanduser().resolve()
@@ -195,6 +202,7 @@ def _key(source: Path) -> str:
     import llvmlite.binding as llvm  # noqa: PLC0415
 
     parts = [
+        str(source.resolve()).encode(),  # numba's cache names its files after the source's place
         source.read_bytes(),
         Path(__file__).read_bytes(),
         NUMBA.__version__.encode(),
@@ -270,7 +278,9 @@ def _quarantine(directory: Path, why: str) -> None:
     dest = directory.parent / QUARANTINE / f"{directory.name}.{time.time_ns()}"
     dest.parent.mkdir(parents=True, exist_ok=True)
     os.rename(directory, dest)
-    _warn(f"the compiled loops' cache {directory} failed its check ({why}); moved to {dest}; compiling again")
+    _warn(
+        f"the compiled loops' cache {directory} failed its check ({why}); moved to {dest}; compiling again"
+    )
 
 
 def _cache_dir(source: Path) -> tuple[Path, Path | None]:
@@ -332,7 +342,9 @@ def compile_module(namespace: MutableMapping, source: str) -> str:
                 namespace[name] = _ctypes_function(mujoco_library(), name)
         if build is not None:
             files.remove(build)
-        _warn(f"the loops could not be compiled ({type(err).__name__}: {err}): they run as Python (the same numbers, slower)")
+        _warn(
+            f"the loops could not be compiled ({type(err).__name__}: {err}): they run as Python (the same numbers, slower)"
+        )
         return "python"
     finally:
         NUMBA.config.CACHE_DIR = saved_dir

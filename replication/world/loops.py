@@ -297,9 +297,7 @@ def q_state(table, edges, x: float, rate: float) -> int:
     return i * p.n_rate + np.searchsorted(edges, rate, side="right")
 
 
-@jit.kernel(
-    t.int64(World, Physics, Episode, F64, I64, F64, QTable, t.float64[:, ::1], I64, F64)
-)
+@jit.kernel(t.int64(World, Physics, Episode, F64, I64, F64, QTable, t.float64[:, ::1], I64, F64))
 def q_episode(world, phys, episode, u, ra, commands, table, q, pi, edges) -> int:
     """Tabular Q-learning's episode (Algorithm 1) until it ends or needs numbers;
     returns the status."""

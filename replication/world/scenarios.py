@@ -33,7 +33,6 @@ import dataclasses
 from dataclasses import dataclass, field
 from typing import Any
 
-from replication.world import model
 from replication.validation import (
     CONTROL_PERIOD,
     POSITIVE,
@@ -48,6 +47,7 @@ from replication.validation import (
     fail,
     unknown,
 )
+from replication.world import model
 
 #: Pitch readings: ``true`` is the chassis pitch in degrees (the paper's "pitch angle");
 #: ``quat_y`` is what the authors' code fed its agents: ``imu.orientation.y * 180 / 3.14``,

@@ -37,7 +37,18 @@ from replication.world.scenarios import QUAT_Y_SCALE, Scenario, ScenarioError, g
 from replication.world.state import WorldState
 
 #: The paper's 10 wheel velocities (written m/s in the paper; the command of the drive).
-PAPER_ACTIONS: tuple[float, ...] = (-200.0, -100.0, -50.0, -25.0, -10.0, 10.0, 25.0, 50.0, 100.0, 200.0)
+PAPER_ACTIONS: tuple[float, ...] = (
+    -200.0,
+    -100.0,
+    -50.0,
+    -25.0,
+    -10.0,
+    10.0,
+    25.0,
+    50.0,
+    100.0,
+    200.0,
+)
 #: The paper's largest wheel command, m/s; commands are clipped to +-this.
 MAX_COMMAND = loops.MAX_COMMAND
 #: The action's name in the action spec and in error messages, and what it may be.
@@ -160,7 +171,9 @@ class BalanceEnvironment(control.Environment):
     def __init__(self, physics: Physics, task: Balance, fast: bool = True):
         """Wraps physics and task; the iteration cap is the scenario's max_iterations."""
         scenario = task.scenario
-        super().__init__(physics, task, n_sub_steps=scenario.control_period, time_limit=float("inf"))
+        super().__init__(
+            physics, task, n_sub_steps=scenario.control_period, time_limit=float("inf")
+        )
         self._step_limit = scenario.max_iterations  # dm_control's cap (its path)
         self.scenario = scenario
         self.fast = fast
@@ -230,7 +243,9 @@ class BalanceEnvironment(control.Environment):
         obs = self._observation(r)
         if out or truncated:
             self._reset_next_step = True
-            return dm_env.TimeStep(dm_env.StepType.LAST, 0.0 if out else 1.0, 0.0 if out else 1.0, obs)
+            return dm_env.TimeStep(
+                dm_env.StepType.LAST, 0.0 if out else 1.0, 0.0 if out else 1.0, obs
+            )
         return dm_env.TimeStep(dm_env.StepType.MID, 1.0, 1.0, obs)
 
     @property
