@@ -45,9 +45,9 @@ recorded_count: int = 1  # seeds per learner and variant rolled out in the recor
 
 # %%
 from replication import figures, files, parameters, paths, recording
-from replication.world import scenarios
 from replication.analysis import measures
 from replication.paper import experiments
+from replication.world import scenarios
 
 globals().update(parameters.check(globals()))  # the declared parameters, checked; list texts parsed
 {base: scenarios.ABLATIONS[base] for base in ablation_bases}
