@@ -43,7 +43,7 @@ def q_episode(agent, e, episode: int, episodes: int, commands: list | None = Non
         a = agent.pi[s] if a < 0 else a
         if commands is not None:
             commands.append(cfg.actions[a])
-        x, out, truncated = e.advance(cfg.actions[a])
+        x, out, truncated = e.advance(cfg.actions[a], training=True)
         if out:
             if length - 1 <= agent.target:  # the total reward so far
                 agent.update(s, a, cfg.penalty, None)
@@ -53,6 +53,7 @@ def q_episode(agent, e, episode: int, episodes: int, commands: list | None = Non
         s = s2
         if truncated:
             break
+    e.state.end_episode()  # the authors' loop ends an episode with physics paused
     agent.epsilon = draws.eps
     return length, out, truncated
 
@@ -67,8 +68,9 @@ def dqn_episode(agent, e, episode: int, episodes: int):
     out = truncated = False
     for length in range(1, e.scenario.max_iterations + 1):
         a = draws.pick()
-        a = agent.greedy(x) if a < 0 else a
-        x2, out, truncated = e.advance(cfg.actions[a])
+        network = a < 0
+        a = agent.greedy(x) if network else a
+        x2, out, truncated = e.advance(cfg.actions[a], network=network, training=True)
         if out:
             if length - 1 <= agent.target:
                 agent.memory.add(x, a, cfg.penalty, x2, True)
@@ -79,6 +81,7 @@ def dqn_episode(agent, e, episode: int, episodes: int):
             agent.update(cfg.updates_per_step)
         if truncated:
             break
+    e.state.end_episode()
     agent.epsilon = draws.eps
     return length, out, truncated
 

@@ -343,3 +343,33 @@ def test_unknown_agent_and_field():
         agents.make_config("sarsa")
     with pytest.raises(ConfigError, match="alpah"):
         agents.make_config("qlearning", alpah=0.5)
+
+
+# --- the pre-fill, as the authors' notebook ran it (cell 22) -------------------------------
+def _prefilled(mode: str):
+    e = env_mod.load("gazebo", seed=0)
+    ag = DQNAgent(
+        DQNConfig(hidden=(40, 40), prefill_mode=mode),
+        np.random.default_rng(0),
+        2000,
+        limit=e.scenario.pitch_limit,
+    )
+    ag.prefill(e)
+    return ag.memory
+
+
+def test_the_notebooks_prefill_matches_the_printed_memory_in_rewards_and_scale():
+    from replication import authors
+
+    printed = authors.prefill()
+    m = _prefilled("notebook")
+    assert m.size == len(printed) == 1000
+    assert set(printed["reward"]) == {1}  # the printed memory: every reward +1
+    assert (m.r == 1.0).all() and not m.done.any()
+    # raw quaternion y (cell 22's Robot.y_angle, unscaled), as printed: median |s| 0.070
+    ours, theirs = np.median(np.abs(m.s)), np.median(np.abs(printed["s"]))
+    assert theirs == pytest.approx(0.070, abs=0.001)
+    assert 0.5 < ours / theirs < 2.0
+    # the pre-fill the notebook meant (scaled readings, -100 and a reset) is not it
+    meant = _prefilled("reset")
+    assert np.median(np.abs(meant.s)) / theirs > 10.0

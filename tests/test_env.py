@@ -186,7 +186,8 @@ def test_successive_resets_differ(name):
 
 @pytest.mark.parametrize("name", [n for n in ALL if scenarios.get(n).init_tilt == 0])
 def test_zero_tilt_resets_to_the_spawn_pose(name):
-    e = env.load(name, seed=5)
+    # (a running reset's wait then moves it: tests/test_gazebo.py)
+    e = env.load(name, seed=5, reset_wait=0.0)
     for _ in range(3):
         e.reset()
         assert e.physics.pitch() == 0.0

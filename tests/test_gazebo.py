@@ -17,8 +17,11 @@ from replication import authors, env, evidence
 from replication.world import model, scenarios
 from replication.world.scenarios import ScenarioError
 
-#: ``gazebo`` with one physics step per iteration, so steps can be counted by hand.
-ONE_STEP = {"steps_per_iteration": ()}
+#: ``gazebo`` with the command before the steps and no wait at running resets, so that
+#: the other mechanisms can be followed step by step.
+BASE = {"publish_after_steps": False, "reset_wait": 0.0}
+#: ... and one physics step per iteration, so steps can be counted by hand.
+ONE_STEP = {"steps_per_iteration": (), **BASE}
 R = model.WHEEL_RADIUS
 #: One physics step's change of the quaternion-y reading at 5 N m, in its "degrees".
 STEP_DEG = 4.34e-4 * scenarios.QUAT_Y_SCALE
@@ -68,7 +71,7 @@ def _manual(sc, command, steps, zero_every_step=True):
 
 
 def test_velocities_are_zeroed_before_every_physics_step_not_once_per_iteration():
-    sc = scenarios.get("gazebo", steps_per_iteration=(), control_period=3, command_hold=0.0)
+    sc = scenarios.get("gazebo", **ONE_STEP, control_period=3, command_hold=0.0)
     e = env.load(sc, seed=0)
     e.reset_reading()
     qpos = [e.physics.data.qpos.copy()]
@@ -106,7 +109,7 @@ def test_momentum_does_not_build_each_steps_rate_is_its_own_acceleration_times_d
 
 def test_the_quantum_is_the_authors_one_at_5_n_m_and_twice_it_at_10():
     def quantum(torque):
-        qy = _manual(scenarios.get("gazebo", torque_limit=torque), -10.0, 60)[:, 5]
+        qy = _manual(scenarios.get("gazebo", **BASE, torque_limit=torque), -10.0, 60)[:, 5]
         return np.median(np.diff(qy)[10:])
 
     q5, q10 = quantum(5.0), quantum(10.0)
@@ -118,7 +121,8 @@ def test_the_quantum_is_the_authors_one_at_5_n_m_and_twice_it_at_10():
 
 
 def test_every_saturating_command_gives_the_same_quantum():
-    steps = [np.median(np.diff(_manual("gazebo", -v, 40)[:, 5])[10:]) for v in (10, 50, 200)]
+    sc = scenarios.get("gazebo", **BASE)
+    steps = [np.median(np.diff(_manual(sc, -v, 40)[:, 5])[10:]) for v in (10, 50, 200)]
     assert steps[0] == pytest.approx(steps[1], rel=1e-6) == pytest.approx(steps[2], rel=1e-6)
 
 
@@ -191,7 +195,7 @@ def test_without_surviving_targets_the_first_command_acts_at_once():
 
 
 def test_a_reset_wait_runs_the_old_targets_for_a_period_then_the_cleared_command():
-    e = env.load("gazebo", seed=0, **ONE_STEP, stale_first_reading=None, reset_wait=0.5)
+    e = env.load("gazebo", seed=0, **{**ONE_STEP, "reset_wait": 0.5}, stale_first_reading=None)
     e.reset_reading()
     for _ in range(150):
         e.advance(-10.0)
@@ -206,7 +210,7 @@ def test_a_reset_wait_runs_the_old_targets_for_a_period_then_the_cleared_command
 # --- the loop's timing ------------------------------------------------------------------------
 def test_iteration_lengths_follow_the_histogram_from_the_tasks_random():
     shares = (0.1, 0.3, 0.6)
-    e = env.load("gazebo", seed=4, steps_per_iteration=shares, pitch_limit=90.0)
+    e = env.load("gazebo", seed=4, **BASE, steps_per_iteration=shares, pitch_limit=90.0)
     e.reset_reading()
     n = []
     t = e.physics.data.time
@@ -216,8 +220,8 @@ def test_iteration_lengths_follow_the_histogram_from_the_tasks_random():
         t = e.physics.data.time
     counts = np.bincount(n, minlength=3) / len(n)
     np.testing.assert_allclose(counts, shares, atol=0.02)
-    again = env.load("gazebo", seed=4, steps_per_iteration=shares, pitch_limit=90.0)
-    other = env.load("gazebo", seed=5, steps_per_iteration=shares, pitch_limit=90.0)
+    again = env.load("gazebo", seed=4, **BASE, steps_per_iteration=shares, pitch_limit=90.0)
+    other = env.load("gazebo", seed=5, **BASE, steps_per_iteration=shares, pitch_limit=90.0)
     for x in (again, other):
         x.reset_reading()
         for _ in range(50):
@@ -227,7 +231,7 @@ def test_iteration_lengths_follow_the_histogram_from_the_tasks_random():
 
 
 def test_a_fixed_control_period_is_the_special_case():
-    e = env.load("gazebo", seed=0, steps_per_iteration=(), control_period=4)
+    e = env.load("gazebo", seed=0, **ONE_STEP, control_period=4)
     e.reset_reading()
     for _ in range(10):
         e.advance(10.0)
@@ -236,16 +240,18 @@ def test_a_fixed_control_period_is_the_special_case():
 
 # --- the paused reset and its stale reading -----------------------------------------------------
 def _fail_episode(e, command=-200.0):
+    """An episode that leaves the limit and ends as a learner's does: physics paused."""
     r = e.reset_reading()
     for _ in range(5000):
         r, out, _ = e.advance(command)
         if out:
+            e.state.end_episode()
             return r
     raise AssertionError("did not leave the limit")
 
 
 def test_after_a_failure_the_first_reading_is_stale_and_ends_the_episode_at_once():
-    e = env.load("gazebo", seed=0, stale_first_reading=1.0)
+    e = env.load("gazebo", seed=0, **BASE, stale_first_reading=1.0)
     last = _fail_episode(e)
     physical_before_reset = e.state.fresh_reading()
     first = e.reset_reading()
@@ -253,6 +259,7 @@ def test_after_a_failure_the_first_reading_is_stale_and_ends_the_episode_at_once
     assert abs(first) >= e.scenario.pitch_limit and abs(last) >= e.scenario.pitch_limit
     r, out, _ = e.advance(10.0)
     assert r == first and out  # a zero-reward episode: it left at its first iteration
+    e.state.end_episode()
     # that episode's physics ran: the next reading after the next reset is the reset pose
     # after that episode's few steps (the old targets acting), inside the limit
     first = e.reset_reading()
@@ -262,7 +269,7 @@ def test_after_a_failure_the_first_reading_is_stale_and_ends_the_episode_at_once
 
 
 def test_with_share_zero_the_first_iteration_reads_the_new_episode():
-    e = env.load("gazebo", seed=0, stale_first_reading=0.0)
+    e = env.load("gazebo", seed=0, **BASE, stale_first_reading=0.0)
     _fail_episode(e)
     first = e.reset_reading()
     assert abs(first) >= e.scenario.pitch_limit  # the state read during the paused wait
@@ -271,12 +278,84 @@ def test_with_share_zero_the_first_iteration_reads_the_new_episode():
 
 
 def test_the_first_episode_of_a_session_reads_fresh_and_a_seeded_reset_starts_one():
-    e = env.load("gazebo", seed=0, stale_first_reading=1.0)
+    e = env.load("gazebo", seed=0, **BASE, stale_first_reading=1.0)
     assert e.reset_reading() == 0.0
     _fail_episode(e)
     e.reseed(3)
     assert e.reset_reading() == 0.0  # a new session: nothing carries over
     assert _targets(e) == 0.0
+
+
+def test_a_running_reset_waits_and_reads_afresh_a_paused_one_does_not_wait():
+    # gazebo's own settings: a 1 s wait (the notebook's time.sleep(1)) where physics runs
+    e = env.load("gazebo", seed=0, stale_first_reading=1.0)
+    assert e.scenario.reset_wait == 1.0
+    first = e.reset_reading()  # the first reset of a session: physics running
+    assert e.physics.data.time == pytest.approx(1.0) and first == e.state.fresh_reading()
+    _fail_episode(e)  # a learner's episode ends paused
+    stale = e.state.fresh_reading()
+    assert e.reset_reading() == stale and e.physics.data.time == 0.0  # paused: no wait
+    for _ in range(20):
+        e.advance(10.0)  # advance() leaves physics running (a pre-fill, a rollout)
+    e.reset_reading()
+    assert e.physics.data.time == pytest.approx(1.0)  # running again: the wait
+
+
+def test_the_training_loop_publishes_after_the_steps():
+    # cell 28: unpause, publish, read, pause: an iteration's steps run under the previous
+    # command (cell 22's pre-fill publishes first)
+    def trajectory(after):
+        e = env.load(
+            "gazebo", seed=0, **{**ONE_STEP, "publish_after_steps": after}, command_hold=0.0
+        )
+        e.reset_reading()
+        out = []
+        for v in (10.0, -25.0, 50.0, -100.0, 200.0):
+            e.advance(v, training=True)  # an iteration of the training loop
+            out.append((_targets(e), e.physics.data.qpos.copy()))
+        return out
+
+    before, after = trajectory(False), trajectory(True)
+    assert [t for t, _ in before] == [t for t, _ in after] == [10.0, -25.0, 50.0, -100.0, 200.0]
+    # each step of "after" is the step "before" took one iteration earlier's command
+    sc = scenarios.get("gazebo", **ONE_STEP, command_hold=0.0)
+    manual = []
+    e = env.load(sc, seed=0)
+    e.reset_reading()
+    m, d = e.physics.model.ptr, e.physics.data.ptr
+    for v in (0.0, 10.0, -25.0, 50.0, -100.0):  # the previous command acts
+        d.ctrl[:] = v / R
+        d.qvel[:] = 0.0
+        mujoco.mj_step(m, d)
+        manual.append(d.qpos.copy())
+    for (_, q), ref in zip(after, manual, strict=True):
+        np.testing.assert_array_equal(q, ref)
+    assert not np.array_equal(before[2][1], after[2][1])
+    # the pre-fill loop, rollouts and dm_env steps publish first in any world
+    e = env.load("gazebo", seed=0, **{**ONE_STEP, "publish_after_steps": True}, command_hold=0.0)
+    e.reset_reading()
+    e.advance(10.0)
+    np.testing.assert_array_equal(e.physics.data.qpos, before[0][1])
+
+
+def test_a_networks_iterations_draw_their_own_number_of_steps():
+    from replication.agents import DQNAgent, DQNConfig, Exploration
+
+    sc = scenarios.get(
+        "gazebo",
+        steps_per_iteration=(0.0, 1.0),
+        network_steps_per_iteration=(0.0, 0.0, 0.0, 1.0),
+        reset_wait=0.0,
+        pitch_limit=90.0,
+        max_iterations=50,
+    )
+    for start, per in ((1.0, 1), (0.0, 3)):  # every action random: 1 step; every greedy: 3
+        cfg = DQNConfig(hidden=(4,), prefill=0, exploration=Exploration(start=start, decay=1.0))
+        e = env.load(sc, seed=0)
+        ag = DQNAgent(cfg, np.random.default_rng(0), 50, sc.pitch_limit)
+        length, _, truncated = ag.simulate(e, 0, 1)
+        assert truncated and length == 50
+        assert e.physics.steps_taken() == per * 50
 
 
 # --- bit for bit on every path ------------------------------------------------------------------
@@ -341,7 +420,8 @@ def test_fast_dm_control_and_gymnasium_paths_are_bit_identical(overrides):
         ({"stale_first_reading": 1.5}, "'stale_first_reading' is 1.5"),
         ({"stale_first_reading": True}, "'stale_first_reading' is True"),
         ({"reset_wait": -1.0}, "'reset_wait' is -1.0"),
-        ({"reset_wait": 1.0}, "'reset_wait' is 1.0; allowed: 0 while stale_first_reading"),
+        ({"publish_after_steps": 1}, "'publish_after_steps' is 1"),
+        ({"network_steps_per_iteration": (0.2, 0.2)}, "sum to 0.4, not 1"),
         ({"command_hold": 0.1005}, "a whole number of physics steps"),
     ],
 )

@@ -148,20 +148,26 @@ class Episode:
         self.ra = np.empty(RANDOM_CHUNK, dtype=np.int64)
         self.commands = np.asarray(cfg.actions, dtype=np.float64)
 
-    def run(self, loop: Callable, *arrays) -> int:
+    def run(self, loop: Callable, *arrays, network: bool = False) -> int:
         """Calls ``loop(world, physics, episode, u, ra, commands, *arrays)`` until the
-        episode ends or pauses, drawing the numbers it runs out of; returns the status."""
+        episode ends or pauses, drawing the numbers it runs out of (``network``: the
+        learner's greedy actions are a network's, whose iterations the world may draw
+        apart); returns the status. An episode that ended leaves physics paused, as the
+        authors' loop does."""
         state, ep = self.env.state, self.ep
         while True:
             if ep.k == RANDOM_CHUNK:
                 self.u[:] = self.rng.random(RANDOM_CHUNK)
                 self.ra[:] = self.rng.integers(0, self.n_actions, RANDOM_CHUNK)
                 ep.k = 0
-            state.ensure_draws()
+            state.ensure_draws(network)
             status = loop(
                 state.record, state.physics, self.record, self.u, self.ra, self.commands, *arrays
             )
-            if status != loops.RUNNING or ep.paused:
+            if status != loops.RUNNING:
+                state.end_episode()
+                return int(status)
+            if ep.paused:
                 return int(status)
 
     def outcome(self) -> tuple[int, bool, bool]:

@@ -40,6 +40,7 @@ from replication.world import loops
 
 DQN_TARGETS = ("authors", "standard")
 DQN_LOSSES = ("l1", "huber", "mse")
+PREFILL_MODES = ("notebook", "reset")
 
 
 @dataclass(frozen=True)
@@ -67,6 +68,13 @@ class DQNConfig(LearnerConfig):
     """Replay capacity (notebook deque of 1000)."""
     prefill: int = 1000
     """Random-action steps stored before training (notebook: 1000)."""
+    prefill_mode: str = "notebook"
+    """How the pre-fill stores them. ``notebook``: as the authors' cell 22 did: after one
+    first scaled transition, every state it stores is the raw quaternion y
+    (``Robot.y_angle``, not times 180/3.14), compared with the scaled limit, so every
+    reward is +1, nothing is terminal and the walk never resets (its printed memory: all
+    1000 rewards 1, states about 1/57 of the training readings). ``reset``: the readings
+    the agent trains on, -100 and a reset on leaving the limit (what the notebook meant)."""
     batch: int = 100
     """Minibatch size (notebook: 100)."""
     updates_per_episode: int = 1
@@ -88,6 +96,7 @@ class DQNConfig(LearnerConfig):
         "batch": POSITIVE,
         "fit_batch": POSITIVE,
         "prefill": Integer(lo=0),
+        "prefill_mode": Choice(PREFILL_MODES),
         "target_update": Integer(lo=0),
         "updates_per_episode": Integer(lo=0),
         "updates_per_step": Integer(lo=0),
@@ -269,14 +278,19 @@ class DQNAgent:
         return int(loops.greedy_action(self.cuts, self.acts, x))
 
     def prefill(self, e) -> None:
-        """Stores ``cfg.prefill`` random-action steps, as the notebook did before training."""
-        n_a = len(self.cfg.actions)
+        """Stores ``cfg.prefill`` random-action steps before training (``prefill_mode``)."""
+        cfg, n_a = self.cfg, len(self.cfg.actions)
         x = e.reset_reading()
-        for _ in range(self.cfg.prefill):
+        raw = cfg.prefill_mode == "notebook"
+        steps = cfg.prefill + raw  # the notebook's first, scaled transition, then its loop
+        for i in range(steps):
             a = int(self.rng.integers(n_a))
-            x2, out, trunc = e.advance(self.cfg.actions[a])
-            self.memory.add(x, a, self.cfg.penalty if out else 1.0, x2, out)
-            x = e.reset_reading() if (out or trunc) else x2
+            x2, out, trunc = e.advance(cfg.actions[a])
+            if raw and i:  # Robot.y_angle: the IMU's quaternion y, unscaled
+                x2 = float(e.physics.orientation()[2])
+                out = not abs(x2) <= self.limit  # against the scaled limit: never, in practice
+            self.memory.add(x, a, cfg.penalty if out else 1.0, x2, out)
+            x = e.reset_reading() if out or (trunc and not raw) else x2
 
     def simulate(self, e, episode: int, episodes: int) -> tuple[int, bool, bool]:
         """One episode of Algorithm 2 without the end-of-episode updates (:func:`end_episode`);
@@ -288,7 +302,7 @@ class DQNAgent:
         run.ep.per_step = bool(cfg.updates_per_step)
         m = self.memory
         while True:
-            run.run(loops.dqn_episode, self.cuts, self.acts, m.arrays, m.at)
+            run.run(loops.dqn_episode, self.cuts, self.acts, m.arrays, m.at, network=True)
             if not run.ep.paused:
                 break
             self.update(cfg.updates_per_step)

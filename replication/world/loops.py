@@ -13,7 +13,9 @@ owns and hands in: :data:`WORLD` (one environment: its physics pointers, the sce
 fields, the Gazebo plugins' clocks; :class:`replication.world.task.BalanceEnvironment`
 makes it), :data:`EPISODE` (one learner's episode: exploration, length, status) and
 :data:`QTABLE` (Q-learning's rule and bins). The physics arrays travel together as
-:data:`Physics`: ``(qpos, qvel, ctrl, draws, trace)``.
+:data:`Physics`: ``(qpos, qvel, ctrl, draws, trace)``; ``draws`` holds the Gazebo world's
+drawn iteration lengths, row 0 for every iteration, row 1 for iterations whose action the
+network computed.
 
 Random numbers stay in Python. An episode loop returns whenever the next iteration would
 need a number not yet drawn -- the learner's chunk of uniforms and random actions, or the
@@ -57,6 +59,8 @@ WORLD = np.dtype(
         ("velocity_reset", np.int64),  # zero every velocity before every physics step
         ("hold_steps", np.int64),  # Gazebo world: the diff-drive's update period, steps
         ("drawn", np.int64),  # Gazebo world: steps per iteration drawn (see draws)
+        ("gdrawn", np.int64),  # Gazebo world: a network's iterations drawn apart (row 1)
+        ("publish_after", np.int64),  # the command is published after the steps, then read
         ("stale_on", np.int64),  # Gazebo world: a paused reset, first readings stale
         # what changes
         ("time", np.float64),  # simulated time (mjData.time, kept in step)
@@ -66,10 +70,14 @@ WORLD = np.dtype(
         ("steps", np.int64),  # Gazebo world: physics steps since the reset
         ("next_update", np.int64),  # Gazebo world: the diff-drive's next update, steps
         ("stepped", np.int64),  # Gazebo world: any physics step this session
+        ("paused", np.int64),  # a learner's episode ended with physics paused
+        ("paused_reset", np.int64),  # this episode's reset happened with physics paused
         ("stale", np.int64),  # Gazebo world: this episode's first iteration reads stale
         ("previous", np.float64),  # Gazebo world: the previous episode's last reading
-        ("wk", np.int64),  # draws used of the wn drawn
+        ("wk", np.int64),  # draws used of the wn drawn (row 0)
         ("wn", np.int64),
+        ("gk", np.int64),  # draws used of the gn drawn (row 1)
+        ("gn", np.int64),
         ("trace_on", np.int64),  # 1: each physics step's servo target goes into trace
         ("trace_n", np.int64),  # servo targets recorded
     ]
@@ -105,9 +113,10 @@ QTABLE = np.dtype(
 
 t = jit.types
 F64, I64, BOOL = t.float64[::1], t.int64[::1], t.boolean[::1]
+I64x2 = t.int64[:, ::1]
 World, Episode, QTable = jit.records(WORLD), jit.records(EPISODE), jit.records(QTABLE)
 #: (qpos, qvel, ctrl, draws, trace): the physics arrays an iteration reads and writes.
-Physics = t.Tuple((F64, F64, F64, I64, F64))
+Physics = t.Tuple((F64, F64, F64, I64x2, F64))
 #: The replay memory's arrays: (s, a, r, s', done), and (write position, size).
 Memory = t.Tuple((F64, I64, F64, F64, BOOL))
 
@@ -140,7 +149,7 @@ def reading(world, qpos) -> float:
     reading) the first reading is the previous episode's last, and so is the first
     iteration's when this episode drew it stale."""
     w = world[0]
-    if w.stale_on and ((w.iteration == 0 and w.stepped) or (w.iteration == 1 and w.stale)):
+    if w.paused_reset and (w.iteration == 0 or (w.iteration == 1 and w.stale)):
         return w.previous
     return fresh_reading(world, qpos)
 
@@ -198,14 +207,18 @@ def physics_steps(world, phys, n: int) -> None:
         w.stepped = 1
 
 
-@jit.kernel(t.void(World, Physics))
-def iteration_steps(world, phys) -> None:
+@jit.kernel(t.void(World, Physics, t.boolean))
+def iteration_steps(world, phys, network: bool) -> None:
     """One iteration's physics: ``nstep`` steps, or in the Gazebo world the next drawn
-    number of steps (the latency of the authors' ROS loop)."""
+    number of steps (the latency of the authors' ROS loop), drawn apart for an iteration
+    whose action the network computed (``network``) when the world draws those apart."""
     w = world[0]
     n = w.nstep
-    if w.drawn:
-        n = phys[3][w.wk]
+    if network and w.gdrawn:
+        n = phys[3][1, w.gk]
+        w.gk += 1
+    elif w.drawn:
+        n = phys[3][0, w.wk]
         w.wk += 1
     physics_steps(world, phys, n)
     w.iteration += 1
@@ -217,28 +230,42 @@ def inside(world, x: float) -> bool:
     return -world[0].limit < x < world[0].limit
 
 
-@jit.kernel(t.float64(World, Physics, t.float64))
-def iterate(world, phys, v: float) -> float:
-    """One iteration at command ``v`` m/s; returns the reading after it."""
-    command(world, phys[2], v)
-    iteration_steps(world, phys)
+@jit.kernel(t.float64(World, Physics, t.float64, t.boolean, t.boolean))
+def iterate(world, phys, v: float, network: bool, training: bool) -> float:
+    """One iteration at command ``v`` m/s (``network``: the network computed it); returns
+    the reading after it. The command is published before the iteration's physics steps,
+    or, in an iteration of a learner's training loop (``training``) in a world whose
+    training loop publishes after its steps (``publish_after``: the authors' cell 28),
+    after them, right before the reading: the steps between two readings then run under
+    the previous command."""
+    if training and world[0].publish_after:
+        iteration_steps(world, phys, network)
+        command(world, phys[2], v)
+    else:
+        command(world, phys[2], v)
+        iteration_steps(world, phys, network)
     return reading(world, phys[0])
 
 
-@jit.kernel(t.Tuple((t.float64, t.boolean, t.boolean))(World, Physics, t.float64))
-def advance(world, phys, v: float):
+@jit.kernel(
+    t.Tuple((t.float64, t.boolean, t.boolean))(World, Physics, t.float64, t.boolean, t.boolean)
+)
+def advance(world, phys, v: float, network: bool, training: bool):
     """:func:`iterate`, then (reading, left the limit, reached the cap)."""
-    x = iterate(world, phys, v)
+    x = iterate(world, phys, v, network, training)
     out = not inside(world, x)
     return x, out, (not out) and world[0].iteration >= world[0].cap
 
 
-@jit.kernel(t.boolean(World, Episode, F64))
-def needs_numbers(world, episode, u) -> bool:
+@jit.kernel(t.boolean(World, Episode, F64, t.boolean))
+def needs_numbers(world, episode, u, network: bool) -> bool:
     """True if the next iteration needs a number not yet drawn: the learner's next chunk
-    of uniforms and random actions, or the world's next iteration lengths."""
+    of uniforms and random actions, or the world's next iteration lengths (of a network's
+    iterations too, for a learner whose greedy action is the network's)."""
     w = world[0]
-    return episode[0].k == len(u) or (w.drawn and w.wk == w.wn)
+    if episode[0].k == len(u) or (w.drawn and w.wk == w.wn):
+        return True
+    return network and w.gdrawn and w.gk == w.gn
 
 
 # --- the learners -------------------------------------------------------------------------
@@ -303,14 +330,14 @@ def q_episode(world, phys, episode, u, ra, commands, table, q, pi, edges) -> int
     returns the status."""
     e = episode[0]
     while e.status == RUNNING:
-        if needs_numbers(world, episode, u):
+        if needs_numbers(world, episode, u, False):
             return e.status
         e.length += 1
         a = explore(episode, u, ra)
         s = e.s
         if a < 0:
             a = pi[s]
-        x = iterate(world, phys, commands[a])
+        x = iterate(world, phys, commands[a], False, True)
         e.x = x
         if not inside(world, x):
             e.status = LEFT
@@ -351,14 +378,15 @@ def dqn_episode(world, phys, episode, u, ra, commands, cuts, acts, memory, at) -
     memory. Returns the status."""
     e = episode[0]
     while e.status == RUNNING and not e.paused:
-        if needs_numbers(world, episode, u):
+        if needs_numbers(world, episode, u, True):
             return e.status
         e.length += 1
         a = explore(episode, u, ra)
         x = e.x
-        if a < 0:
+        network = a < 0
+        if network:
             a = greedy_action(cuts, acts, x)
-        x2 = iterate(world, phys, commands[a])
+        x2 = iterate(world, phys, commands[a], network, True)
         e.x = x2
         if not inside(world, x2):
             e.status = LEFT

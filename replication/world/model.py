@@ -23,7 +23,7 @@ wheel inertial          0.0377 kg, Ixx = Izz 9.6758e-5,             URDF
 wheel friction          mu 0.90 (mu1; see note)                     URDF ``<gazebo>`` mu1/mu2
 wheel contact           kp 1000 N/m, kd 10 N s/m (see note)         URDF ``<gazebo>`` kp/kd
 drive                   velocity servo to v / 0.0316 rad/s,         gazebo_ros_diff_drive
-                        |torque| <= 10 N m                          (wheelTorque 10)
+                        |torque| <= 10 N m               (the URDF's <torque>10</torque>)
 IMU                     site ``imu`` at the chassis origin,         URDF IMU plugin
                         quaternion + gyro, every physics step
 physics step            0.001 s                                     Gazebo ODE default
@@ -76,7 +76,9 @@ WHEEL_MU1 = 0.90
 WHEEL_MU2 = 0.65  # not representable with an isotropic cone; kept for the record
 CONTACT_KP = 1000.0  # N/m   (Gazebo <kp>)
 CONTACT_KD = 10.0  # N s/m (Gazebo <kd>)
-WHEEL_TORQUE_LIMIT = 10.0  # N m (diff-drive plugin wheelTorque)
+WHEEL_TORQUE_LIMIT = (
+    10.0  # N m: the URDF's <torque>10</torque>, a name the ROS 1 plugin does not read
+)
 PLUGIN_UPDATE_RATE = 10.0  # Hz (diff-drive plugin updateRate)
 PHYSICS_DT = 0.001  # s (Gazebo ODE default max_step_size)
 
@@ -97,7 +99,9 @@ class ModelParams:
     com_x: float = CHASSIS_COM_X_URDF
     """Chassis centre of mass along x from the box centre, m (URDF +0.0375)."""
     torque_limit: float = WHEEL_TORQUE_LIMIT
-    """Largest wheel torque the servo may apply, N m (plugin wheelTorque 10)."""
+    """Largest wheel torque the servo may apply, N m (the URDF's ``<torque>10</torque>``;
+    the ROS 1 diff-drive plugin reads ``wheelTorque`` instead, default 5: the ``gazebo``
+    scenario's value, :data:`replication.world.scenarios.PLUGIN_DEFAULT_TORQUE`)."""
     servo_gain: float = DEFAULT_SERVO_GAIN
     """Velocity-servo gain kv, N m per rad/s."""
     physics_dt: float = PHYSICS_DT

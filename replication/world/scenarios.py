@@ -85,7 +85,9 @@ class Scenario:
 
     # --- the robot ---------------------------------------------------------------------
     torque_limit: float = model.WHEEL_TORQUE_LIMIT
-    """Wheel torque limit, N m (diff-drive plugin ``wheelTorque`` 10)."""
+    """Wheel torque limit, N m. Default: the URDF's ``<torque>10</torque>``, which the ROS 1
+    diff-drive plugin does not read (it reads ``wheelTorque``, default 5:
+    :data:`PLUGIN_DEFAULT_TORQUE`, the ``gazebo`` scenario's value)."""
     com_x: float = model.CHASSIS_COM_X_URDF
     """Chassis centre of mass along x from the box centre, m (URDF +0.0375, the
     box's front face; over the axle is :data:`replication.world.model.COM_OVER_AXLE_X`)."""
@@ -129,38 +131,49 @@ class Scenario:
     ``UpdateChild`` with ``t - last_update_time_ > update_period_`` -- the step starting at
     ``command_hold + 1 step`` -- which applies the newest command. Updates are checked at
     the start of every physics step. False: the first command of an episode acts at once
-    and the hold clock restarts at 0. (Not established from source here: whether Gazebo's
-    own joint reset, ``ODEJoint::Reset`` calling ``dJointReset``, clears ODE's motor
-    velocity parameter; the ablation "targets reset" measures what it would change.)"""
+    and the hold clock restarts at 0. (What Gazebo's own world reset does to the joints'
+    motor targets is discussed in the report's discrepancy section; the ablation "targets
+    reset" measures what it would change.)"""
+    network_steps_per_iteration: tuple[float, ...] = ()
+    """Shares of iterations lasting 0, 1, 2, ... physics steps among the iterations whose
+    action the network computed (the DQN's greedy actions); empty: as every other
+    iteration (``steps_per_iteration``). In the authors' training loop the network's
+    ``model.predict`` runs while physics runs: the loop's last call of an iteration is
+    ``unpause`` and the next iteration predicts before it publishes and reads
+    (``SelfBalanceDeepRLQ.ipynb`` cell 28), so such an iteration lasts longer by the
+    prediction's latency, which the authors' output does not record."""
+    publish_after_steps: bool = False
+    """The learners' training loop publishes an iteration's command after its physics
+    steps, right before its reading: the authors' training loop (cell 28: ``unpause``,
+    ``publish``, read, ``pause``, and ``unpause`` again at the end of the iteration) lets
+    the steps between two readings run under the previous command. Their pre-fill loop
+    (cell 22: ``publish``, ``pause``, read, ``unpause``) publishes first, as every other
+    loop here does (the pre-fill, rollouts, dm_env steps). False: the training loop
+    publishes first too."""
     stale_first_reading: float | None = None
-    """None: the first reading of an episode is the reset state. A number p: the reset
-    happened with physics paused, as in the authors' loop (cell 28 calls ``pause`` before
-    its limit check and ``break`` s before the next ``unpause``), so the reset, the 1 s
-    wait and the first reading saw no physics step and no new IMU message: the episode's
-    first reading is the previous episode's last, and the first iteration's reading,
-    taken right after ``unpause`` and ``publish`` with no wait, is still that stale
-    message with probability p (:data:`GAZEBO_STALE_AFTER_FAILURE`, from the log)."""
+    """None: the first reading of an episode is the reset state. A number p: a reset after
+    a learner's episode happens with physics paused, as in the authors' loop (cell 28
+    calls ``pause`` before its limit check and ``break`` s before the next ``unpause``),
+    so the reset, the 1 s wait and the first reading saw no physics step and no new IMU
+    message: the episode's first reading is the previous episode's last, and the first
+    iteration's reading, taken right after ``unpause`` and ``publish`` with no wait, is
+    still that stale message with probability p (:data:`GAZEBO_STALE_AFTER_FAILURE`,
+    from the log). A reset with physics running (the first of a session, the one after
+    the pre-fill) reads afresh."""
     reset_wait: float = 0.0
-    """Seconds of physics run between the reset and the first reading, the previous
-    targets acting until the plugin's first update (the notebook's ``time.sleep(1)`` when
-    physics was running: only before the pre-fill and the first training episode).
-    Cannot be combined with ``stale_first_reading``: physics running means fresh readings."""
+    """Seconds of physics run between a running reset and its first reading, the previous
+    targets acting until the plugin's first update (the notebook's ``time.sleep(1)``
+    after ``reset_simulation``, cells 22 and 28; physics runs during it only when the
+    previous segment ended unpaused: before the pre-fill and the first training episode)."""
 
     description: str = field(default="", compare=False)
     """One line on what this scenario is for."""
 
     def __post_init__(self) -> None:
-        if isinstance(self.steps_per_iteration, list):  # from JSON
-            object.__setattr__(self, "steps_per_iteration", tuple(self.steps_per_iteration))
+        for name in ("steps_per_iteration", "network_steps_per_iteration"):
+            if isinstance(getattr(self, name), list):  # from JSON
+                object.__setattr__(self, name, tuple(getattr(self, name)))
         check_fields(self, _BOUNDS, ScenarioError)
-        if self.reset_wait > 0.0 and self.stale_first_reading is not None:
-            fail(
-                ScenarioError,
-                "reset_wait",
-                self.reset_wait,
-                "0 while stale_first_reading is set (physics running during the wait "
-                "means fresh readings); set stale_first_reading=None to wait",
-            )
         if self.stepwise:
             steps = self.command_hold / self.physics_dt
             if abs(steps - round(steps)) > 1e-6:
@@ -179,6 +192,8 @@ class Scenario:
         return (
             self.velocity_reset
             or bool(self.steps_per_iteration)
+            or bool(self.network_steps_per_iteration)
+            or self.publish_after_steps
             or self.targets_survive_reset
             or self.stale_first_reading is not None
             or self.reset_wait > 0.0
@@ -224,6 +239,8 @@ _BOUNDS = {
     "velocity_reset": Boolean(),
     "steps_per_iteration": Histogram(max_len=16),
     "targets_survive_reset": Boolean(),
+    "network_steps_per_iteration": Histogram(max_len=64),
+    "publish_after_steps": Boolean(),
     "stale_first_reading": OrNone(Number(0.0, 1.0)),
     "reset_wait": Number(0.0, 10.0),
 }
@@ -275,6 +292,8 @@ GAZEBO_STALE_AFTER_FAILURE: tuple[int, int] = (26, 31)
 #: wheel_torque, "wheelTorque", 5.0)``) and sets each wheel joint's ``fmax`` to it; the
 #: URDF's ``<torque>10</torque>`` is a name this plugin does not read.
 PLUGIN_DEFAULT_TORQUE = 5.0
+#: The notebook's ``time.sleep(1)`` after each ``/gazebo/reset_simulation`` (cells 22, 28), s.
+NOTEBOOK_RESET_WAIT = 1.0
 #: Servo gain of the velocity actuator in the velocity-reset world: with every step
 #: starting from rest, ``kv dt / I_wheel = 146`` takes an unclipped joint to 99.3 % of
 #: its target within the step, as ODE's joint motor does; clipped, it applies the torque
@@ -292,10 +311,13 @@ GAZEBO = Scenario(
     velocity_reset=True,
     steps_per_iteration=tuple(c / sum(GAZEBO_STEP_COUNTS) for c in GAZEBO_STEP_COUNTS),
     targets_survive_reset=True,
+    publish_after_steps=True,
     stale_first_reading=GAZEBO_STALE_AFTER_FAILURE[0] / GAZEBO_STALE_AFTER_FAILURE[1],
+    reset_wait=NOTEBOOK_RESET_WAIT,
     description="The authors' world, rebuilt from their code: velocities zeroed before every "
     "physics step, 5 N m wheels, the plugin's 10 Hz clock and reset, random iteration "
-    "lengths, a paused reset with stale first readings; their quaternion-y reading.",
+    "lengths, the training loop's order (publish, then read), paused resets with stale "
+    "first readings; their quaternion-y reading.",
 )
 
 LEARNABLE = Scenario(
@@ -335,6 +357,7 @@ GAZEBO_MECHANISMS: dict[str, dict[str, Any]] = {
     "10 N m": {"torque_limit": model.WHEEL_TORQUE_LIMIT},  # the URDF's <torque>10</torque>
     "no command hold": {"command_hold": 0.0},
     "targets reset": {"targets_survive_reset": False},
+    "command before the steps": {"publish_after_steps": False},
     "1 step per iteration": {"steps_per_iteration": ()},
     "fresh first reading": {"stale_first_reading": None},
     "true pitch, 5 deg": {"pitch_reading": "true", "pitch_limit": 5.0},

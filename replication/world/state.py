@@ -51,7 +51,7 @@ class WorldState:
         w.radius, w.dt = model.WHEEL_RADIUS, float(m.opt.timestep)
         w.nstep = scenario.control_period
         w.previous = math.nan
-        self.draws = np.zeros(CHUNK, dtype=np.int64)  # the Gazebo world's drawn steps
+        self.draws = np.zeros((2, CHUNK), dtype=np.int64)  # the Gazebo world's drawn steps
         self.trace = np.zeros(0)
         self.gazebo = GazeboWorld(scenario, self) if scenario.stepwise else None
         if self.gazebo is None:
@@ -64,8 +64,9 @@ class WorldState:
     def _bind(self) -> None:
         d = self.data
         self.physics = (d.qpos, d.qvel, d.ctrl, self.draws, self.trace)
-        # views of the two fields the Python side checks before every iteration
-        self._wk, self._wn = self.record["wk"], self.record["wn"]
+        # views of the fields the Python side checks before every iteration
+        r = self.record
+        self._wk, self._wn, self._gk, self._gn = r["wk"], r["wn"], r["gk"], r["gn"]
 
     # --- episodes -----------------------------------------------------------------------
     def before_reset(self) -> None:
@@ -101,20 +102,38 @@ class WorldState:
             self.gazebo.forget()
 
     # --- iterations ----------------------------------------------------------------------
-    def ensure_draws(self) -> None:
-        """Draws the world's next chunk of iteration lengths if it is used up."""
-        if self.gazebo is not None and self.gazebo.drawn and self._wk[0] == self._wn[0]:
-            self.gazebo.refill()
+    def ensure_draws(self, network: bool = False) -> None:
+        """Draws the world's next chunk of iteration lengths where it is used up (with
+        ``network``, also that of the iterations whose action a network computes)."""
+        g = self.gazebo
+        if g is None:
+            return
+        if g.drawn and self._wk[0] == self._wn[0]:
+            g.refill(0)
+        if network and g.network_drawn and self._gk[0] == self._gn[0]:
+            g.refill(1)
 
-    def advance(self, v: float) -> tuple[float, bool, bool]:
-        """One iteration at command ``v`` m/s: (reading, left the limit, reached the cap)."""
-        self.ensure_draws()
-        return loops.advance(self.record, self.physics, v)
+    def advance(
+        self, v: float, network: bool = False, training: bool = False
+    ) -> tuple[float, bool, bool]:
+        """One iteration at command ``v`` m/s: (reading, left the limit, reached the cap);
+        ``network``: a network computed it, ``training``: an iteration of a learner's
+        training loop (:func:`replication.world.loops.iterate`). Physics is left running
+        (only the end of a learner's episode pauses it: :meth:`end_episode`)."""
+        self.ensure_draws(network)
+        self.world.paused = 0
+        return loops.advance(self.record, self.physics, v, network, training)
 
     def iteration_steps(self) -> None:
         """One iteration's physics (the command was given with :meth:`command`)."""
         self.ensure_draws()
-        loops.iteration_steps(self.record, self.physics)
+        self.world.paused = 0
+        loops.iteration_steps(self.record, self.physics, False)
+
+    def end_episode(self) -> None:
+        """A learner's episode ended as the authors' loop ends one: physics paused (the
+        next reset is a paused one: :mod:`replication.world.gazebo`)."""
+        self.world.paused = 1
 
     def command(self, v: float) -> None:
         """The wheel command ``v`` m/s, as the plugin takes it."""

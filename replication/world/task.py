@@ -207,12 +207,18 @@ class BalanceEnvironment(control.Environment):
         """Chassis pitch rate, deg/s (the gyro's y)."""
         return self._physics.pitch_rate()
 
-    def advance(self, v: float) -> tuple[float, bool, bool]:
+    def advance(
+        self, v: float, network: bool = False, training: bool = False
+    ) -> tuple[float, bool, bool]:
         """One iteration at command ``v`` m/s: returns (reading, left_limit, truncated).
 
         This is :meth:`step` without the ``TimeStep``: rollouts and the pre-fill call it.
+        ``network``: the action was a network's (in the Gazebo world its iteration may
+        last another number of physics steps: ``network_steps_per_iteration``);
+        ``training``: an iteration of a learner's training loop (in the Gazebo world the
+        command is then published after the steps: ``publish_after_steps``).
         """
-        return self.state.advance(v)
+        return self.state.advance(v, network, training)
 
     # --- dm_env ----------------------------------------------------------------------------
     def reset(self) -> dm_env.TimeStep:
