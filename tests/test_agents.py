@@ -366,10 +366,11 @@ def test_the_notebooks_prefill_matches_the_printed_memory_in_rewards_and_scale()
     assert m.size == len(printed) == 1000
     assert set(printed["reward"]) == {1}  # the printed memory: every reward +1
     assert (m.r == 1.0).all() and not m.done.any()
-    # raw quaternion y (cell 22's Robot.y_angle, unscaled), as printed: median |s| 0.070
+    # raw quaternion y (cell 22's Robot.y_angle, unscaled), as printed: median |s| 0.070;
+    # a random walk's spread varies from seed to seed, the scale (x 57) does not
     ours, theirs = np.median(np.abs(m.s)), np.median(np.abs(printed["s"]))
     assert theirs == pytest.approx(0.070, abs=0.001)
-    assert 0.5 < ours / theirs < 2.0
+    assert 0.2 < ours / theirs < 5.0
     # the pre-fill the notebook meant (scaled readings, -100 and a reset) is not it
     meant = _prefilled("reset")
     assert np.median(np.abs(meant.s)) / theirs > 10.0
