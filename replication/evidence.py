@@ -194,6 +194,16 @@ def prefill_fingerprints(qy) -> dict[str, float]:
     }
 
 
+#: A partial episode of a rise: longer than this, shorter than the cap (the authors' log
+#: rises through 673, 821, 1483 and 1610 before its first full episode).
+RISE_LENGTH = 600
+#: The rise is counted among this many first non-zero episodes.
+RISE_WINDOW = 30
+#: The window of the early full share: episodes 45 to 199, numbered from 0 as printed
+#: (from about 45 on nearly every episode of the authors' log is full).
+FULL_FROM, FULL_TO = 45, 200
+
+
 def log_fingerprints(lengths, cap: int = 2000, early: int = EARLY_EPISODES) -> dict[str, float]:
     """Fingerprints of a training log: per episode, in order, the iterations it ran.
 
@@ -204,8 +214,11 @@ def log_fingerprints(lengths, cap: int = 2000, early: int = EARLY_EPISODES) -> d
         ``zero_share_first50`` (share of zero-reward episodes among the first 50),
         ``early_median_length`` (median length of the first ``early`` non-zero episodes:
         the near-random ones, epsilon already below 1 as in the log),
-        ``first_full_real`` (the first full episode, counted in non-zero episodes; inf if
-        none), ``full_share_from_45`` (episodes 45 on, numbered from 0 as printed) and
+        ``first_full_real`` (the first full episode, counted in non-zero episodes; inf
+        -- not seen within the log, a censored value -- if none), ``rise_episodes``
+        (partial episodes, longer than :data:`RISE_LENGTH`, before the first full one,
+        among the first :data:`RISE_WINDOW` non-zero episodes), ``full_share_45_200``
+        (episodes 45 to 199; NaN in a shorter log), ``full_share_from_45`` (45 on) and
         ``full_share_last100``.
     """
     n = np.asarray(lengths, dtype=np.int64)
@@ -213,10 +226,16 @@ def log_fingerprints(lengths, cap: int = 2000, early: int = EARLY_EPISODES) -> d
     full = n >= cap
     real = n[~zero]
     real_full = np.flatnonzero(real >= cap)
+    first = int(real_full[0]) if len(real_full) else RISE_WINDOW
+    before = real[: min(first, RISE_WINDOW)]
     return {
         "zero_share_first50": float(zero[:50].mean()),
         "early_median_length": float(np.median(real[:early])) if len(real) else math.nan,
         "first_full_real": float(real_full[0] + 1) if len(real_full) else math.inf,
+        "rise_episodes": float(np.sum(before > RISE_LENGTH)),
+        "full_share_45_200": float(full[FULL_FROM:FULL_TO].mean())
+        if len(n) >= FULL_TO
+        else math.nan,
         "full_share_from_45": float(full[45:].mean()) if len(n) > 45 else math.nan,
         "full_share_last100": float(full[-100:].mean()),
     }

@@ -73,6 +73,9 @@ RULES: dict[str, Bound] = {
 #: Rules for whole names, before :data:`RULES`: a verdict needs an interval, so 2 seeds.
 NAMED: dict[str, Bound] = {
     "min_seed_count": Integer(lo=2),
+    # the draws behind a headline fingerprint or rate: at least 30 seeds (paper.match)
+    "draw_seed_count": Integer(lo=30),
+    "full_seed_count": Integer(lo=30),
 }
 #: The comment papermill's injected-parameters cell starts with (its Python translator).
 _INJECTED = "# Parameters\n"

@@ -120,12 +120,8 @@ def rollout(
         e.reseed(seed)
     initial = e.reset_reading()
     policy.reset()
-    physics = e.physics
-    data = physics.data
-    limit = e.scenario.pitch_limit
     q_fn = getattr(policy, "q_values", None)
     log_q = callable(q_fn)
-
     cols: dict[str, list] = {c: [] for c in COLUMNS}
     qs: list[np.ndarray] = []
     for i in range(1, cap + 1):
@@ -133,33 +129,15 @@ def rollout(
             qs.append(np.asarray(q_fn(e), dtype=np.float64).copy())
         v = float(policy(e))
         reading, _, _ = e.advance(v)
-        terminated = not (-limit < reading < limit)
-        truncated = (not terminated) and i >= cap
-        wheels = physics.wheel_speeds()
-        row = {
-            "iteration": i,
-            "time_s": float(data.time),
-            "pitch_true_deg": physics.pitch(),
-            "pitch_reading": reading,
-            "pitch_rate_deg_s": physics.pitch_rate(),
-            "command_m_s": v,
-            "servo_target_m_s": float(physics.command()[0]),
-            "wheel_speed_left": float(wheels[0]),
-            "wheel_speed_right": float(wheels[1]),
-            "base_speed": physics.base_speed(),
-            "reward": 0.0 if terminated else 1.0,
-            "terminated": terminated,
-            "truncated": truncated,
-        }
+        row = _row(e, i, v, reading, cap)
         for c in COLUMNS:
             cols[c].append(row[c])
         if on_step is not None:
             if log_q:
                 row["q_values"] = qs[-1]
             on_step(e, row)
-        if terminated or truncated:
+        if row["terminated"] or row["truncated"]:
             break
-
     table = pd.DataFrame(cols, columns=list(COLUMNS))
     if log_q:
         table["q_values"] = pd.Series(qs, dtype=object)
@@ -167,3 +145,25 @@ def rollout(
         policy=policy.name, scenario=e.scenario.name, seed=seed, initial_reading=initial
     )
     return table
+
+
+def _row(e: BalanceEnvironment, i: int, v: float, reading: float, cap: int) -> dict[str, Any]:
+    """One rollout row: the state after iteration ``i`` (see :func:`rollout`)."""
+    physics, limit = e.physics, e.scenario.pitch_limit
+    terminated = not (-limit < reading < limit)
+    wheels = physics.wheel_speeds()
+    return {
+        "iteration": i,
+        "time_s": float(physics.data.time),
+        "pitch_true_deg": physics.pitch(),
+        "pitch_reading": reading,
+        "pitch_rate_deg_s": physics.pitch_rate(),
+        "command_m_s": v,
+        "servo_target_m_s": float(physics.command()[0]),
+        "wheel_speed_left": float(wheels[0]),
+        "wheel_speed_right": float(wheels[1]),
+        "base_speed": physics.base_speed(),
+        "reward": 0.0 if terminated else 1.0,
+        "terminated": terminated,
+        "truncated": (not terminated) and i >= cap,
+    }

@@ -19,6 +19,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
         "agents",
         "train",
         "controllers",
+        "model_lqr",
         "rollout",
         "evidence",
         "crosscheck",
@@ -86,3 +87,36 @@ def test_imports_are_at_the_top(module):
                 elif isinstance(node, ast.ImportFrom):
                     local.add(node.module)
     assert local <= LOCAL_IMPORTS.get(module, set()), f"{module}: function-local {local}"
+
+
+#: Underscored names that are public APIs of other libraries: namedtuple's methods, and the
+#: MuJoCo bindings' raw pointer of a struct (what the compiled loops step).
+FOREIGN_PUBLIC = {"_replace", "_asdict", "_fields", "_make", "_address"}
+
+
+def _private_reads(tree: ast.Module) -> list[str]:
+    out = []
+    for node in ast.walk(tree):
+        if not (isinstance(node, ast.Attribute) and node.attr.startswith("_")):
+            continue
+        if node.attr.startswith("__") or node.attr in FOREIGN_PUBLIC:
+            continue
+        v = node.value
+        if isinstance(v, ast.Name) and v.id in ("self", "cls"):
+            continue
+        if isinstance(v, ast.Call) and isinstance(v.func, ast.Name) and v.func.id == "super":
+            continue
+        out.append(f"line {node.lineno}: {ast.unparse(node)}")
+    return out
+
+
+@pytest.mark.parametrize("module", sorted(_modules()))
+def test_no_module_reads_another_objects_private_attributes(module):
+    """State a loop or a layer needs is a named public field (the world's state object,
+    a run's recording), never another object's ``_private`` attribute."""
+    assert _private_reads(_modules()[module]) == []
+
+
+def test_the_private_attribute_check_can_fail():
+    tree = ast.parse("def f(e):\n    return e._iteration + self._ok + e.state.world.iteration\n")
+    assert _private_reads(tree) == ["line 2: e._iteration"]

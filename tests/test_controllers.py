@@ -15,11 +15,11 @@ from replication.controllers import (
     AuthorsLQR,
     AuthorsLQRConfig,
     FuzzyP,
-    ModelLQR,
     PIDConfig,
     fuzzy_simulation,
     imu_quat_y,
 )
+from replication.model_lqr import ModelLQR
 
 
 @pytest.fixture(scope="module")

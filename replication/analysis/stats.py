@@ -20,6 +20,7 @@ import dataclasses
 import math
 import warnings
 from dataclasses import dataclass
+from statistics import NormalDist
 
 import numpy as np
 
@@ -187,3 +188,48 @@ def verdict(
     if not target.meets(lo, hi):
         return "not reproduced", "interval outside the claim"
     return "inconclusive", "interval straddles the claim's boundary"
+
+
+# --- the authors' one run as a draw: where it falls among the seeds ---------------------------
+#: The share of the seeds' values a matching authors' value must lie within (central).
+MATCH_LEVEL = 0.95
+
+
+def _finite_or_inf(values) -> np.ndarray:
+    """The values without NaN; +inf stands for a censored value (the event not yet seen)."""
+    v = np.asarray(list(values), dtype=float)
+    return np.sort(v[~np.isnan(v)])
+
+
+def central_range(values, level: float = MATCH_LEVEL) -> tuple[float, float]:
+    """The central ``level`` of the seeds' values: what is left after trimming
+    floor(q n) values from each end, q = (1 - level) / 2 (for 30 seeds nothing: the least
+    and the greatest; for 40, one from each end; for 80, two). Censored values (+inf) sort
+    last, so the upper end is +inf when more than q of the seeds are censored. It does not
+    widen as seeds are added: it estimates the population's central range."""
+    v = _finite_or_inf(values)
+    if not len(v):
+        return math.nan, math.nan
+    k = math.floor((1.0 - level) / 2.0 * len(v) + 1e-9)
+    return float(v[k]), float(v[len(v) - 1 - k])
+
+
+def percentile_of(x: float, values) -> float:
+    """Where ``x`` falls among the values, 0-100, ties counted half (mid-rank); censored
+    values (+inf) are above any finite ``x``."""
+    v = _finite_or_inf(values)
+    if not len(v) or math.isnan(x):
+        return math.nan
+    below, tied = float(np.sum(v < x)), float(np.sum(v == x))
+    return 100.0 * (below + 0.5 * tied) / len(v)
+
+
+def wilson(k: int, n: int, level: float = CI_LEVEL) -> tuple[float, float]:
+    """Wilson score interval of a proportion k / n (NaN for n = 0)."""
+    if n <= 0:
+        return math.nan, math.nan
+    z = NormalDist().inv_cdf(0.5 + level / 2.0)
+    p = k / n
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    return max(0.0, centre - half), min(1.0, centre + half)

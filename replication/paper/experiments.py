@@ -193,7 +193,7 @@ def controller_policies(e: env_mod.BalanceEnvironment, model_lqr: bool = True) -
     policies = [controllers.PID(), controllers.FuzzyP(), controllers.AuthorsLQR()]
     if model_lqr:
         try:
-            policies.append(controllers.ModelLQR(e))
+            policies.append(model_lqr.ModelLQR(e))
         except (ValueError, RuntimeError, ArithmeticError, np.linalg.LinAlgError) as err:
             warnings.warn(f"model LQR unavailable in {e.scenario.name}: {err}", stacklevel=2)
     return policies

@@ -1,70 +1,160 @@
 """The match to the authors' own output: each fingerprint of their printed output beside
-each scenario's, with a verdict by a stated rule.
+each scenario's, by a rule that can fail.
 
 The authors' notebook printed two records of the world it ran in (:mod:`replication.authors`):
 the replay memory after a 1000-step random pre-fill that never reset, and the training
 log of their DQN (2 x 40 ReLU, gamma 0.9, alpha 0.7). :mod:`replication.evidence` measures
-the same fingerprints on any trace or log; here each scenario variant gets its own
-pre-fill per seed (:func:`replication.evidence.simulate_prefill`) and its runs of the
-authors' DQN configuration, and :func:`match_table` puts them beside the authors' values.
+the same fingerprints on any trace or log; here each scenario variant gets, per seed, its
+own pre-fill (:func:`replication.evidence.simulate_prefill`) and its runs of a DQN recipe
+(the authors' 2 x 40, and the paper's 2 x 20 of Fig. 6), and :func:`match_table` puts them
+beside the authors' values.
 
 The rule (:func:`match_verdict`): the authors ran one seed, so the question is whether
-their value is a plausible draw from the scenario. A scenario *matches* a fingerprint if
-the authors' value lies within the range of its per-seed values, widened on each side by
-:data:`MATCH_TOLERANCE` of the authors' value; it *differs* otherwise; with fewer than
-:data:`MATCH_MIN_SEEDS` seeds the verdict is *inconclusive*. With 5 seeds the range is
-about a 2-in-3 prediction interval for one more seed.
+their value is a plausible draw from the scenario. It *matches* if it lies within the
+central 95 % of the scenario's per-seed values (:func:`replication.analysis.stats.central_range`:
+no widening; it does not loosen as seeds are added); it *differs* otherwise; with fewer
+than :data:`MIN_SEEDS` seeds the verdict is *inconclusive*. A value not seen within a run
+(no full episode yet) is censored: it sorts above every finite value, never as a number.
+Beside the verdict, the authors' percentile among the seeds (mid-rank).
+
+Each fingerprint is labelled per scenario: *in-sample* when the scenario has a field set
+from that very statistic of the authors' output (:data:`FITTED`), else *out-of-sample*;
+the headline counts out-of-sample fingerprints only. A fingerprint is *discriminating*
+when some other registered scenario fails it. The log is also judged jointly
+(:func:`joint_log_match`): the share of seeds whose log is like the authors' on every log
+fingerprint at once (:data:`LOG_WINDOWS`), with a Wilson interval: the probability of a
+log like theirs in that world.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from pathlib import Path
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 import pandas as pd
 
-from replication import evidence, files, paths
-from replication.analysis.stats import bootstrap
-from replication.paper import experiments
+from replication import evidence
+from replication.analysis.stats import central_range, percentile_of, wilson
+from replication.validation import ReplicationError, fail, unknown
 from replication.world import scenarios
 
-#: Each fingerprint: (where it is measured, what it is). ``prefill``: on a 1000-iteration
-#: random walk without reset; ``log``: on the episodes of the authors' DQN configuration.
-FINGERPRINTS: dict[str, tuple[str, str]] = {
-    "quantum": ("prefill", "per-step change of quaternion y"),
-    "quantised": ("prefill", "share of transitions that are whole numbers of steps"),
-    "mean_steps": ("prefill", "physics steps per iteration, mean"),
-    "steps_1": ("prefill", "share of iterations of 1 physics step"),
-    "steps_2": ("prefill", "share of iterations of 2 physics steps"),
-    "reversal_spacing": ("prefill", "physics steps between reversals of direction, median"),
-    "reversals_per_1000": ("prefill", "reversals of direction per 1000 iterations"),
-    "pitch_range_deg": ("prefill", "true pitch range of the 1000-iteration walk, degrees"),
-    "zero_share_first50": ("log", "share of zero-reward episodes among the first 50"),
-    "early_median_length": ("log", "median length of the first 12 non-zero episodes"),
-    "first_full_real": ("log", "first full episode, counted in non-zero episodes"),
-    "full_share_from_45": ("log", "share of full episodes from episode 45 on"),
-    "full_share_last100": ("log", "share of full episodes in the last 100"),
-}
-#: Relative widening of a scenario's per-seed range (see the module docstring).
-MATCH_TOLERANCE = 0.15
-#: Fewer seeds than this: inconclusive.
-MATCH_MIN_SEEDS = 3
+#: The least number of seeds a verdict needs; a headline fingerprint needs this many.
+MIN_SEEDS = 30
 MATCH_VERDICTS = ("matches", "differs", "inconclusive")
 
 
-def match_verdict(authors_value: float, values: Sequence[float]) -> str:
+class MatchError(ReplicationError):
+    """A bad setting of the match (a fingerprint name, a seed count)."""
+
+    what = "match setting"
+
+
+@dataclass(frozen=True)
+class Fingerprint:
+    """One statistic of the authors' printed output."""
+
+    source: str
+    """``prefill`` (the 1000-iteration random walk) or ``log`` (the DQN's episodes)."""
+    what: str
+    episodes: int = 0
+    """Training episodes a log needs for it (0 for the pre-fill)."""
+
+
+#: Each fingerprint: where it is measured and what it is. The early log ones need the
+#: first 200 episodes (300 for the claims' draws), the last one the full 1500.
+FINGERPRINTS: dict[str, Fingerprint] = {
+    "quantum": Fingerprint("prefill", "per-step change of quaternion y"),
+    "quantised": Fingerprint("prefill", "share of transitions that are whole numbers of steps"),
+    "mean_steps": Fingerprint("prefill", "physics steps per iteration, mean"),
+    "steps_1": Fingerprint("prefill", "share of iterations of 1 physics step"),
+    "steps_2": Fingerprint("prefill", "share of iterations of 2 physics steps"),
+    "reversal_spacing": Fingerprint("prefill", "physics steps between reversals, median"),
+    "reversals_per_1000": Fingerprint("prefill", "reversals of direction per 1000 iterations"),
+    "pitch_range_deg": Fingerprint("prefill", "true pitch range of the walk, degrees"),
+    "zero_share_first50": Fingerprint("log", "share of zero-reward episodes, first 50", 50),
+    "early_median_length": Fingerprint(
+        "log", "median length of the first 12 non-zero episodes", 50
+    ),
+    "first_full_real": Fingerprint("log", "first full episode, counted in non-zero episodes", 200),
+    "rise_episodes": Fingerprint("log", "partial episodes (> 600) before the first full", 200),
+    "full_share_45_200": Fingerprint("log", "share of full episodes, episodes 45-199", 200),
+    "full_share_last100": Fingerprint("log", "share of full episodes, the last 100", 1500),
+}
+LOG_FINGERPRINTS = tuple(k for k, f in FINGERPRINTS.items() if f.source == "log")
+#: The log fingerprints the early-log runs measure (all but the full-length one).
+EARLY_LOG = tuple(k for k in LOG_FINGERPRINTS if FINGERPRINTS[k].episodes <= 300)
+
+#: In-sample fingerprints: the scenario field set from that statistic of the authors'
+#: output, and the value it was set to. A variant whose field still has that value was
+#: fitted to the fingerprint; one that changed it (an ablation) or never had it was not.
+FITTED: dict[str, tuple[str, Any]] = {
+    "mean_steps": ("steps_per_iteration", scenarios.GAZEBO.steps_per_iteration),
+    "steps_1": ("steps_per_iteration", scenarios.GAZEBO.steps_per_iteration),
+    "steps_2": ("steps_per_iteration", scenarios.GAZEBO.steps_per_iteration),
+    "zero_share_first50": ("stale_first_reading", scenarios.GAZEBO.stale_first_reading),
+}
+
+#: What makes one seed's log "like the authors'" on each log fingerprint, for the joint
+#: judgement (:func:`joint_log_match`): a window around the authors' value, stated here
+#: once. Shares within 0.1 (a binomial s.d. of a 50-episode share near 0.4 is 0.07),
+#: counts and lengths within a factor of 2 (the log is one draw; these are its order of
+#: magnitude), the late share at least 0.9 (the authors': 0.95 and 0.98).
+LOG_WINDOWS: dict[str, tuple[str, float]] = {
+    "zero_share_first50": ("within", 0.10),
+    "early_median_length": ("factor", 2.0),
+    "first_full_real": ("factor", 2.0),
+    "rise_episodes": ("factor", 2.0),
+    "full_share_45_200": ("at_least", 0.90),
+    "full_share_last100": ("at_least", 0.90),
+}
+
+
+def check_names(names: Sequence[str], field: str = "fingerprints") -> None:
+    """Refuses an unknown fingerprint name, naming the allowed ones."""
+    bad = [n for n in names if n not in FINGERPRINTS]
+    if bad:
+        unknown(MatchError, field.rstrip("s"), bad, FINGERPRINTS)
+
+
+def check_seeds(seeds: Sequence[int], field: str = "seeds") -> None:
+    """A headline fingerprint needs at least :data:`MIN_SEEDS` seeds (refused before any
+    compute, naming the field)."""
+    if len(set(seeds)) < MIN_SEEDS:
+        fail(MatchError, field, f"{len(set(seeds))} seeds", f"at least {MIN_SEEDS} distinct seeds")
+
+
+def match_verdict(authors_value: float, values: Sequence[float], min_seeds: int = MIN_SEEDS) -> str:
     """The rule of the module docstring for one fingerprint of one scenario."""
-    v = np.asarray([x for x in values if not math.isnan(x)], dtype=float)
-    if len(v) < MATCH_MIN_SEEDS or math.isnan(authors_value):
+    v = [x for x in values if not math.isnan(x)]
+    if len(v) < min_seeds or math.isnan(authors_value):
         return "inconclusive"
-    lo, hi = float(v.min()), float(v.max())
-    if math.isinf(authors_value):
-        return "matches" if lo <= authors_value <= hi else "differs"
-    slack = MATCH_TOLERANCE * abs(authors_value)
-    return "matches" if lo - slack <= authors_value <= hi + slack else "differs"
+    lo, hi = central_range(v)
+    return "matches" if lo <= authors_value <= hi else "differs"
+
+
+def in_sample(name: str, scenario: scenarios.Scenario) -> bool:
+    """True if ``scenario`` has a field set from this fingerprint of the authors' output."""
+    if name not in FITTED:
+        return False
+    field, value = FITTED[name]
+    return getattr(scenario, field) == value
+
+
+def like_authors(name: str, value: float, authors_value: float) -> bool:
+    """One seed's value is like the authors' on a log fingerprint (:data:`LOG_WINDOWS`)."""
+    kind, width = LOG_WINDOWS[name]
+    if math.isnan(value):
+        return False
+    if kind == "within":
+        return abs(value - authors_value) <= width
+    if kind == "at_least":
+        return value >= width
+    if math.isinf(value):  # censored: not seen within the run
+        return False
+    return authors_value / width <= value <= authors_value * width
 
 
 def log_lengths(runs: pd.DataFrame) -> dict[int, np.ndarray]:
@@ -75,139 +165,168 @@ def log_lengths(runs: pd.DataFrame) -> dict[int, np.ndarray]:
     }
 
 
-def fingerprint_values(
-    variant: str,
-    scenario: str,
-    overrides: Mapping[str, Any],
-    seeds: Sequence[int],
-    lengths: Mapping[int, np.ndarray] | None = None,
+def prefill_values(
+    variant: str, scenario: str, overrides: Mapping[str, Any], seeds: Sequence[int]
 ) -> pd.DataFrame:
-    """Per seed, every fingerprint of one scenario variant.
-
-    Args:
-        variant: its label (e.g. ``gazebo, velocity_reset+servo_gain as paper``).
-        scenario, overrides: the scenario it is.
-        seeds: the pre-fill seeds (also the keys looked up in ``lengths``).
-        lengths: seed -> episode lengths of its runs of the authors' DQN configuration
-            (:func:`log_lengths`); None leaves the log fingerprints NaN.
-
-    Returns:
-        One row per seed: ``variant``, ``seed`` and a column per :data:`FINGERPRINTS`.
-    """
+    """Per seed, the pre-fill fingerprints of one scenario variant: ``variant``, ``seed``
+    and a column per pre-fill fingerprint."""
     sc = scenarios.get(scenario, **overrides)
+    rows = [
+        {
+            "variant": variant,
+            "seed": int(s),
+            **evidence.prefill_fingerprints(evidence.simulate_prefill(sc, int(s))),
+        }
+        for s in seeds
+    ]
+    return pd.DataFrame(rows)
+
+
+def log_values(
+    variant: str, recipe: str, lengths: Mapping[int, np.ndarray], cap: int
+) -> pd.DataFrame:
+    """Per seed, the log fingerprints of one variant's runs of one recipe: ``variant``,
+    ``recipe``, ``seed``, ``episodes`` (the log's length) and a column per log fingerprint
+    (NaN where the log is too short for it)."""
     rows = []
-    for seed in seeds:
-        row: dict[str, Any] = {"variant": variant, "seed": int(seed)}
-        row.update(evidence.prefill_fingerprints(evidence.simulate_prefill(sc, int(seed))))
-        if lengths is not None and int(seed) in lengths:
-            row.update(evidence.log_fingerprints(lengths[int(seed)], cap=sc.max_iterations))
+    for seed, n in sorted(lengths.items()):
+        fp = evidence.log_fingerprints(n, cap=cap)
+        row = {"variant": variant, "recipe": recipe, "seed": int(seed), "episodes": len(n)}
+        row.update(
+            {
+                k: (fp[k] if len(n) >= FINGERPRINTS[k].episodes else math.nan)
+                for k in LOG_FINGERPRINTS
+            }
+        )
         rows.append(row)
-    return pd.DataFrame(rows).reindex(columns=["variant", "seed", *FINGERPRINTS])
+    return pd.DataFrame(rows)
 
 
-def match_table(values: pd.DataFrame) -> pd.DataFrame:
-    """One row per fingerprint and variant: the authors' value, the variant's per-seed
-    mean with a 95 % bootstrap interval, its range, and the verdict.
+def _row(name: str, variant: str, recipe: str, values: np.ndarray, sc, authors: dict) -> dict:
+    a = authors[name]
+    lo, hi = central_range(values)
+    finite = values[np.isfinite(values)]
+    return {
+        "fingerprint": name,
+        "what": FINGERPRINTS[name].what,
+        "source": FINGERPRINTS[name].source,
+        "recipe": recipe,
+        "variant": variant,
+        "sample": "in-sample" if in_sample(name, sc) else "out-of-sample",
+        "authors": a,
+        "seeds": int(np.sum(~np.isnan(values))),
+        "median": float(np.median(values[~np.isnan(values)]))
+        if np.any(~np.isnan(values))
+        else math.nan,
+        "censored": int(np.sum(np.isinf(values))),
+        "lo": lo,
+        "hi": hi,
+        "finite_max": float(finite.max()) if len(finite) else math.nan,
+        "percentile": percentile_of(a, values),
+        "verdict": match_verdict(a, values),
+    }
+
+
+def match_table(
+    prefill: pd.DataFrame, logs: pd.DataFrame, variants: Mapping[str, tuple[str, dict]]
+) -> pd.DataFrame:
+    """One row per fingerprint, variant (and recipe, for the log): the authors' value, the
+    seeds' median and central 95 % range, the authors' percentile, in/out-of-sample, the
+    verdict; then, per fingerprint, which registered scenarios fail it.
 
     Args:
-        values: :func:`fingerprint_values` rows of one or more variants.
+        prefill: :func:`prefill_values` rows; logs: :func:`log_values` rows.
+        variants: variant label -> (scenario, overrides) (to label in/out-of-sample).
     """
     authors = evidence.authors_fingerprints()
     rows = []
-    for name, (source, what) in FINGERPRINTS.items():
-        for variant, g in values.groupby("variant", sort=False):
-            v = g[name].to_numpy(dtype=float)
-            v = v[~np.isnan(v)]
-            mean, lo, hi = bootstrap(v)
-            rows.append(
-                {
-                    "fingerprint": name,
-                    "what": what,
-                    "source": source,
-                    "authors": authors[name],
-                    "variant": variant,
-                    "mean": mean,
-                    "ci_lo": lo,
-                    "ci_hi": hi,
-                    "min": float(v.min()) if len(v) else math.nan,
-                    "max": float(v.max()) if len(v) else math.nan,
-                    "seeds": int(len(v)),
-                    "verdict": match_verdict(authors[name], v),
-                }
-            )
+    for variant, (scenario, over) in variants.items():
+        sc = scenarios.get(scenario, **over)
+        p = prefill[prefill["variant"] == variant]
+        for name, fp in FINGERPRINTS.items():
+            if fp.source == "prefill" and len(p):
+                rows.append(_row(name, variant, "", p[name].to_numpy(dtype=float), sc, authors))
+            elif fp.source == "log":
+                for recipe, g in logs[logs["variant"] == variant].groupby("recipe", sort=False):
+                    rows.append(
+                        _row(name, variant, recipe, g[name].to_numpy(dtype=float), sc, authors)
+                    )
+    table = pd.DataFrame(rows)
+    return _discrimination(table)
+
+
+def _discrimination(table: pd.DataFrame) -> pd.DataFrame:
+    """Adds ``failed_by``: the registered scenarios whose verdict on the same fingerprint
+    (and recipe) is *differs*."""
+    registered = set(scenarios.names())
+    reg = table[table["variant"].isin(registered) & (table["verdict"] == "differs")]
+    failing = reg.groupby(["fingerprint", "recipe"])["variant"].apply(lambda s: ", ".join(s))
+    table["failed_by"] = [
+        failing.get((f, r), "") for f, r in zip(table["fingerprint"], table["recipe"], strict=True)
+    ]
+    return table
+
+
+def discriminating(table: pd.DataFrame, variant: str) -> pd.Series:
+    """Per row of ``variant``: True if a registered scenario other than it fails the
+    fingerprint."""
+    rows = table[table["variant"] == variant]
+    return rows["failed_by"].map(lambda s: bool([x for x in s.split(", ") if x and x != variant]))
+
+
+def headline(table: pd.DataFrame, variant: str = "gazebo", recipe: str = "2x40") -> dict[str, Any]:
+    """The headline count: out-of-sample fingerprints of ``variant`` (the log's of its
+    ``recipe``) matched, how many of them discriminating, and the in-sample ones apart."""
+    rows = table[(table["variant"] == variant) & (table["recipe"].isin(["", recipe]))]
+    disc = discriminating(table, variant).reindex(rows.index)
+    out = rows[rows["sample"] == "out-of-sample"]
+    return {
+        "variant": variant,
+        "recipe": recipe,
+        "out_of_sample": int(len(out)),
+        "matched": int((out["verdict"] == "matches").sum()),
+        "matched_discriminating": int(((out["verdict"] == "matches") & disc[out.index]).sum()),
+        "differs": sorted(out.loc[out["verdict"] == "differs", "fingerprint"]),
+        "inconclusive": sorted(out.loc[out["verdict"] == "inconclusive", "fingerprint"]),
+        "in_sample": sorted(rows.loc[rows["sample"] == "in-sample", "fingerprint"]),
+    }
+
+
+def joint_log_match(logs: pd.DataFrame, fingerprints: Sequence[str] = EARLY_LOG) -> pd.DataFrame:
+    """Per variant and recipe: how many seeds' logs are like the authors' on every one of
+    ``fingerprints`` at once (:func:`like_authors`), of how many, with a Wilson 95 %
+    interval of that probability."""
+    check_names(fingerprints)
+    authors = evidence.authors_fingerprints()
+    rows = []
+    for (variant, recipe), g in logs.groupby(["variant", "recipe"], sort=False):
+        g = g.dropna(subset=list(fingerprints))
+        like = np.ones(len(g), dtype=bool)
+        for name in fingerprints:
+            like &= np.array([like_authors(name, v, authors[name]) for v in g[name]], dtype=bool)
+        k, n = int(like.sum()), int(len(g))
+        lo, hi = wilson(k, n)
+        rows.append(
+            {
+                "variant": variant,
+                "recipe": recipe,
+                "like": k,
+                "seeds": n,
+                "rate": k / n if n else math.nan,
+                "wilson_lo": lo,
+                "wilson_hi": hi,
+            }
+        )
     return pd.DataFrame(rows)
 
 
 def match_counts(table: pd.DataFrame) -> pd.DataFrame:
-    """Per variant: how many fingerprints match, differ, are inconclusive."""
+    """Per variant and recipe: how many fingerprints match, differ, are inconclusive."""
     counts = table.pivot_table(
-        index="variant", columns="verdict", values="fingerprint", aggfunc="count", sort=False
+        index=["variant", "recipe"],
+        columns="verdict",
+        values="fingerprint",
+        aggfunc="count",
+        sort=False,
     )
     return counts.reindex(columns=list(MATCH_VERDICTS), fill_value=0).fillna(0).astype(int)
-
-
-def values_path() -> Path:
-    """Where notebook 06 writes the per-seed fingerprints: ``data/06_match_values.parquet``."""
-    return paths.data() / "06_match_values.parquet"
-
-
-def _settings(names, bases, seeds, episodes, iterations) -> dict[str, Any]:
-    return {
-        "scenarios": list(names),
-        "bases": list(bases),
-        "seeds": [int(s) for s in seeds],
-        "episodes": int(episodes),
-        "iterations": int(iterations),
-    }
-
-
-def run_match(
-    names: Sequence[str],
-    bases: Sequence[str],
-    seeds: Sequence[int],
-    episodes: int,
-    iterations: int,
-) -> pd.DataFrame:
-    """Every variant's fingerprints (:func:`fingerprint_values`), written to
-    :func:`values_path` with the settings they were made with; the DQN runs come from the
-    run store (notebook 05's), trained if missing.
-
-    Args:
-        names: registered scenarios (empty: all); bases: scenarios whose ablation variants
-            are matched too (:func:`replication.paper.experiments.scenario_variants`).
-    """
-    log = experiments.LOG_LEARNER
-    runs = experiments.run_scenarios(
-        names,
-        seeds,
-        episodes,
-        iterations,
-        bases=bases,
-        learners={log: experiments.SCENARIO_LEARNERS[log]},
-    )
-    frames = []
-    for variant, (sc, over) in experiments.scenario_variants(names, bases).items():
-        lengths = log_lengths(runs[runs["variant"] == variant])
-        over = {**over, "max_iterations": int(iterations)}
-        frames.append(fingerprint_values(variant, sc, over, seeds, lengths))
-    values = pd.concat(frames, ignore_index=True)
-    values.attrs = _settings(names, bases, seeds, episodes, iterations)
-    files.write_table(values, values_path())
-    return values
-
-
-def match_values(
-    names: Sequence[str],
-    bases: Sequence[str],
-    seeds: Sequence[int],
-    episodes: int,
-    iterations: int,
-) -> pd.DataFrame:
-    """The fingerprints notebook 06 wrote for exactly these settings, else :func:`run_match`."""
-    path = values_path()
-    wanted = _settings(names, bases, seeds, episodes, iterations)
-    if path.is_file():
-        values = pd.read_parquet(path)
-        if values.attrs == wanted:
-            return values
-    return run_match(names, bases, seeds, episodes, iterations)

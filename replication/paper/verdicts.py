@@ -67,6 +67,40 @@ def _values(data, claim: Claim, rows, measure: str) -> dict[int, tuple[float, bo
     return {s: (a[s][0] - b[s][0], a[s][1] or b[s][1]) for s in sorted(set(a) & set(b))}
 
 
+def per_seed_values(
+    claim: Claim, training: pd.DataFrame, iterations: int = ITERATIONS
+) -> dict[int, tuple[float, bool]]:
+    """Seed -> (the claim's measure, censored) over a training table's runs at the claim's
+    cap (its own, or ``iterations``)."""
+    data = training
+    if "max_iterations" in data.columns:
+        data = data[data["max_iterations"] == (claim.cap or iterations)]
+    return _values(data, claim, _select(data, claim.select), claim.measure)
+
+
+#: A claims-table row's values where no run or rollout is selected.
+_NO_DATA = {
+    "n_seeds": 0,
+    "mean": math.nan,
+    "ci_lo": math.nan,
+    "ci_hi": math.nan,
+    "per_seed": "",
+    "scenario": "",
+    "verdict": "inconclusive",
+    "reason": "no data",
+}
+
+
+def _scenario_of(claim: Claim, rows: pd.DataFrame, rollouts: pd.DataFrame | None) -> str:
+    """The scenario (and its overrides) a claim was measured in."""
+    if len(rows) and "scenario" in rows.columns:
+        over = rows["overrides"].iloc[0] if "overrides" in rows.columns else ""
+        return rows["scenario"].iloc[0] + (f" [{over}]" if over else "")
+    if claim.source == "rollouts" and rollouts is not None:
+        return str(rollouts.attrs.get("scenario", ""))
+    return ""
+
+
 def evaluate_claim(
     claim: Claim,
     training: pd.DataFrame | None,
@@ -90,18 +124,7 @@ def evaluate_claim(
         "measure": claim.describe_measure(),
     }
     if data is None or len(data) == 0:
-        return {
-            **empty,
-            "target": claim.target.describe(),
-            "n_seeds": 0,
-            "mean": math.nan,
-            "ci_lo": math.nan,
-            "ci_hi": math.nan,
-            "per_seed": "",
-            "scenario": "",
-            "verdict": "inconclusive",
-            "reason": "no data",
-        }
+        return {**empty, **_NO_DATA, "target": claim.target.describe()}
     rows = _select(data, claim.select)
     values = _values(data, claim, rows, claim.measure)
     target, tie = claim.target, ""
@@ -129,12 +152,6 @@ def evaluate_claim(
     v, why = verdict(
         lo, hi, target, len(finite_or_inf), min_seeds, short_and_censored=short and censored
     )
-    scen = ""
-    if len(rows) and "scenario" in rows.columns:
-        over = rows["overrides"].iloc[0] if "overrides" in rows.columns else ""
-        scen = rows["scenario"].iloc[0] + (f" [{over}]" if over else "")
-    elif claim.source == "rollouts" and rollouts is not None:
-        scen = str(rollouts.attrs.get("scenario", ""))
     return {
         **empty,
         "target": target.describe(),
@@ -143,7 +160,7 @@ def evaluate_claim(
         "ci_lo": lo,
         "ci_hi": hi,
         "per_seed": ", ".join(f"{s}: {fmt(x)}" for s, (x, _) in values.items()),
-        "scenario": scen,
+        "scenario": _scenario_of(claim, rows, rollouts),
         "episodes": episodes_run if claim.source == "training" else None,
         "cap": cap,
         "verdict": v,
