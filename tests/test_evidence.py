@@ -92,3 +92,18 @@ def test_a_scenarios_prefill_fingerprints_are_reproducible_and_tell_worlds_apart
     assert gz["reversal_spacing"] >= 90  # direction changes only at the 10 Hz updates
     free = evidence.prefill_fingerprints(evidence.simulate_prefill("original-code", seed=0))
     assert free["quantised"] < 0.6 or free["reversal_spacing"] < 20
+
+
+def test_the_rise_and_the_early_full_share_by_hand():
+    cap = 2000
+    # zero-reward episodes between; a rise of 700 and 1500 before the first full (real 5)
+    log = [100, 1, 120, 700, 1, 1500, 2000] + [2000] * 40 + [50] * 153
+    fp = evidence.log_fingerprints(log, cap=cap)
+    assert fp["first_full_real"] == 5.0
+    assert fp["rise_episodes"] == 2.0  # 700 and 1500; 100 and 120 are not a rise
+    assert fp["full_share_45_200"] == pytest.approx(2 / 155)  # episodes 45 and 46 full
+    never = evidence.log_fingerprints([300, 900, 1] * 20, cap=cap)
+    assert never["first_full_real"] == math.inf  # censored: not seen within the log
+    assert never["rise_episodes"] == 15.0  # the 900s among the first 30 real episodes
+    assert math.isnan(never["full_share_45_200"])  # a log shorter than 200 episodes
+    assert evidence.authors_fingerprints()["rise_episodes"] == 4.0  # 673, 821, 1483, 1610
