@@ -9,6 +9,7 @@ import subprocess
 import sys
 import textwrap
 
+import numpy as np
 import pandas as pd
 import pytest
 
@@ -345,3 +346,21 @@ def test_episode_columns_match_the_training_table():
     spec = RunSpec.make("dqn", "learnable", 2, 0, loss="huber")
     cols = spec.columns
     assert cols["agent_loss"] == "huber" and "loss" not in cols
+
+
+def test_a_cached_runs_greedy_rollout_is_the_live_agents_bit_for_bit(tmp_path, monkeypatch):
+    from replication import env, rollout, train
+    from replication.runs import spec as spec_mod
+    from replication.runs import store, sweep
+
+    monkeypatch.setenv("REPLICATION_RESULTS", str(tmp_path))
+    for kind, fields in (("qlearning", {"alpha": 0.7}), ("dqn", {"hidden": (8, 8), "prefill": 50})):
+        s = spec_mod.RunSpec.make(kind, "learnable", 30, 3, {"max_iterations": 200}, **fields)
+        sweep.run_sweep([s], progress=False)
+        live = train.run(s.agent, s.scenario, s.episodes, s.seed).policy()
+        cached = store.load_policy(s)
+        a = rollout.rollout(env.load(s.scenario, seed=0), live, seed=11)
+        b = rollout.rollout(env.load(s.scenario, seed=0), cached, seed=11)
+        pd.testing.assert_frame_equal(a, b)
+        if kind == "qlearning":  # the trained pi, not the first arg-max of Q
+            assert np.array_equal(cached.pi, live.pi)

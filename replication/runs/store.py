@@ -373,12 +373,14 @@ def load_state(spec: RunSpec, root: str | Path | None = None) -> dict:
 
 
 def load_policy(spec: RunSpec, root: str | Path | None = None):
-    """The greedy policy of a finished run (a :class:`replication.rollout.Policy`)."""
+    """The greedy policy of a finished run (a :class:`replication.rollout.Policy`): the
+    trained network, or the trained Q table with the policy table it trained with (its
+    ties kept as in training, not the first arg-max of Q)."""
     state = load_state(spec, root)
     if spec.kind == "dqn":
         policy = GreedyDQN(spec.agent, state)
     else:
-        policy = GreedyQTable(spec.agent, state["q"])
+        policy = GreedyQTable(spec.agent, state["q"], state["pi"])
     policy.name = f"{policy.name} seed {spec.seed}"
     return policy
 
