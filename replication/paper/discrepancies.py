@@ -2,8 +2,10 @@
 the mechanisms of ``gazebo`` and the deviations of ``learnable`` -- computed from data,
 so no number in it can go stale.
 
-:data:`DISCREPANCIES` lists each discrepancy of ``shared/reference/original-setup.md`` and
-the field that decides it; :func:`discrepancy_table` reads every scenario's choice from
+:data:`DISCREPANCIES` lists each discrepancy between the paper and the authors' code
+(``sezan92/self_balancing_robot`` @ dd9304f: the URDF, the controller nodes, the DQN
+notebook; the Gazebo and plugin sources are cited in ``docs/sources.md``) and the field
+that decides it; :func:`discrepancy_table` reads every scenario's choice from
 :data:`replication.world.scenarios.REGISTRY` and the agents' defaults from their configs.
 :func:`deviation_evidence` states what each mechanism of ``gazebo`` (and each field in
 which ``learnable`` differs from ``paper``) does, from the ablation runs of notebook 05; :func:`timing_evidence` puts the
@@ -22,8 +24,8 @@ from replication.agents import DQNConfig, QLearningConfig
 from replication.analysis.display import fmt, summarise
 from replication.world import scenarios
 
-#: Every paper-vs-code discrepancy of ``shared/reference/original-setup.md``, and the field
-#: that decides it (``scenario.<field>``, ``agent.<field>`` or ``<module>.<NAME>``).
+#: Every paper-vs-code discrepancy, and the field that decides it (``scenario.<field>``,
+#: ``agent.<field>`` or ``<module>.<NAME>``); sources in ``docs/sources.md``.
 DISCREPANCIES: tuple[dict[str, str], ...] = (
     {
         "item": "pitch the agents read",
@@ -73,9 +75,25 @@ DISCREPANCIES: tuple[dict[str, str], ...] = (
     {
         "item": "the diff-drive plugin's reset",
         "paper": "not mentioned",
-        "code": "Reset() clears the stored command but not the joints' velocity targets; the "
+        "code": "Reset() clears the stored command but not the joints' velocity targets, and "
+        "Gazebo's world reset leaves the ODE motors' targets and fmax as they were "
+        "(World::Reset -> ODEJoint::Reset: dJointReset clears only the solver's lambdas); the "
         "first update after a reset comes after 0.1 s",
         "field": "scenario.targets_survive_reset",
+    },
+    {
+        "item": "the training loop's order",
+        "paper": "choose, unpause, publish, read, pause (Algorithm 2)",
+        "code": "cell 28: unpause, publish, read at once, pause, ..., unpause: the steps between "
+        "two readings run under the previous command (the pre-fill, cell 22, publishes first)",
+        "field": "scenario.publish_after_steps",
+    },
+    {
+        "item": "the network's prediction",
+        "paper": "not mentioned",
+        "code": "cell 28 calls model.predict with physics running (after the previous "
+        "iteration's unpause): a greedy iteration lasts longer by its latency, not recorded",
+        "field": "scenario.network_steps_per_iteration",
     },
     {
         "item": "physics steps per iteration",
@@ -91,6 +109,13 @@ DISCREPANCIES: tuple[dict[str, str], ...] = (
         "physics step: the first reading is the previous episode's last (zero-reward episodes "
         "after failures)",
         "field": "scenario.stale_first_reading",
+    },
+    {
+        "item": "reset with physics running",
+        "paper": "reset, wait 1 s, read",
+        "code": "before the pre-fill and the first training episode the 1 s wait runs physics "
+        "(the previous segment ended unpaused): the old targets act until the first update",
+        "field": "scenario.reset_wait",
     },
     {
         "item": "initial state",
@@ -139,9 +164,15 @@ DISCREPANCIES: tuple[dict[str, str], ...] = (
     {
         "item": "replay / training",
         "paper": "random minibatch at the end of every episode",
-        "code": "deque 1000, 1000 random pre-fill steps (never reset: the raw quaternion y is "
-        "compared with the scaled limit), one fit of 100 per episode",
+        "code": "deque 1000, one fit of 100 per episode",
         "field": "agent.memory",
+    },
+    {
+        "item": "the pre-fill",
+        "paper": "experience replay",
+        "code": "cell 22: 1000 random steps that store the raw quaternion y and compare it with "
+        "the scaled limit: every reward +1, no reset (the printed memory: all rewards 1)",
+        "field": "agent.prefill_mode",
     },
     {
         "item": "action units",

@@ -130,10 +130,11 @@ class Scenario:
     (``SetParam("vel")``), so the previous episode's last targets act until the first
     ``UpdateChild`` with ``t - last_update_time_ > update_period_`` -- the step starting at
     ``command_hold + 1 step`` -- which applies the newest command. Updates are checked at
-    the start of every physics step. False: the first command of an episode acts at once
-    and the hold clock restarts at 0. (What Gazebo's own world reset does to the joints'
-    motor targets is discussed in the report's discrepancy section; the ablation "targets
-    reset" measures what it would change.)"""
+    the start of every physics step. Gazebo classic's world reset leaves the ODE motors'
+    target velocity and maximum force as they were (``World::Reset`` -> ``ODEJoint::Reset``:
+    ``dJointReset`` clears only the solver's lambdas; Gazebo 7.8.1 and 9.12.0, cited in
+    ``docs/sources.md``). False: the first command of an episode acts at once and the hold
+    clock restarts at 0 (the ablation "targets reset" measures what that would change)."""
     network_steps_per_iteration: tuple[float, ...] = ()
     """Shares of iterations lasting 0, 1, 2, ... physics steps among the iterations whose
     action the network computed (the DQN's greedy actions); empty: as every other
