@@ -40,6 +40,12 @@ episodes: int = 1500  # training episodes per run (paper: 1500)
 iterations: int = 2000  # iteration cap per episode -> scenario max_iterations (paper: 2000)
 compared_scenarios: list = []  # registered scenarios to compare (empty: all of them)
 ablation_bases: list = ["gazebo", "learnable"]  # scenarios whose mechanisms are undone in turn
+claim_scenarios: list = [
+    "gazebo",
+    "paper",
+    "original-code",
+    "learnable",
+]  # the paper's runs in each (the report's claims)
 moving_average: int = 100  # the authors' smoothing window (0: off)
 recorded_count: int = 1  # seeds per learner and variant rolled out in the recording
 
@@ -47,6 +53,7 @@ recorded_count: int = 1  # seeds per learner and variant rolled out in the recor
 from replication import figures, files, parameters, paths, recording
 from replication.analysis import measures
 from replication.paper import experiments
+from replication.runs import sweep
 from replication.world import scenarios
 
 globals().update(parameters.check(globals()))  # the declared parameters, checked; list texts parsed
@@ -63,6 +70,13 @@ files.write_table(table, paths.data() / "05_scenarios_episodes.parquet")
 summary = measures.run_summary(table)
 files.write_table(summary, paths.data() / "05_scenarios_summary.csv")
 summary
+
+# %% [markdown]
+# ## Compute: the paper's runs (Figs. 4, 6, 7) in every scenario the report judges its claims in
+
+# %%
+for sc in claim_scenarios:
+    sweep.run_sweep(experiments.paper_specs(sc, seeds, episodes, iterations))
 
 # %% [markdown]
 # ## Rewards vs episodes, per learner (rows) and variant (columns; more than six variants are rows instead): the registered scenarios, then each ablation

@@ -22,20 +22,20 @@
 #     version: 3.11.7
 # ---
 
+
 # %% [markdown]
 # # 07 · The replication report
 #
 # Every claim of the paper (and of the authors' notebook log) is measured over seeds and
 # given a verdict by the rule in `replication.analysis.stats` (tested in
-# `tests/test_report.py`), in every scenario of `claim_scenarios`. The runs come from the
-# run store that notebooks 02–05 filled, the controllers' rollouts from the files notebook
-# 04 wrote (`data/04_rollouts_*.parquet`), the match to the authors' output from notebook
-# 06 (`data/06_match_values.parquet`); whatever is missing is computed here, so this
-# notebook can also run on its own. Writes `results/REPORT.md` and a Rerun recording of
-# the learning curve of every stored run of these settings.
+# `tests/test_report.py`), in every scenario of `claim_scenarios`. Nothing is trained
+# here: the runs come from the run store that notebooks 02-05 filled, the controllers'
+# rollouts from the files notebook 04 wrote, the evidence from notebooks 06 and 08. Writes
+# `results/REPORT.md` and a Rerun recording of the learning curve of every stored run of
+# these settings.
 
 # %% tags=["parameters"]
-scenario: str = "gazebo"  # headline scenario (measured first; added to claim_scenarios)
+scenario: str = "gazebo"  # the primary scenario (measured first; added to claim_scenarios)
 seeds: list = [0, 1, 2, 3, 4]  # seeds per configuration
 episodes: int = 1500  # training episodes per run (paper: 1500)
 iterations: int = 2000  # iteration cap per episode -> scenario max_iterations (paper: 2000)
@@ -47,22 +47,23 @@ min_seed_count: int = 3  # fewer seeds than this make every verdict inconclusive
 import pandas as pd
 from IPython.display import Markdown, display
 
-from replication import evidence, files, parameters, paths, recording
+from replication import evidence, files, parameters, paths
 from replication.analysis import measures
-from replication.outputs import provenance, report
-from replication.paper import experiments, match, verdicts
-from replication.runs import store, sweep
+from replication.outputs import provenance, recording, report
+from replication.paper import experiments, settings, verdicts
+from replication.runs import store
 
 globals().update(parameters.check(globals()))  # the declared parameters, checked; list texts parsed
 measured_in = claim_scenarios if scenario in claim_scenarios else [scenario, *claim_scenarios]
+paper_settings = (episodes, iterations, len(seeds)) == (settings.EPISODES, settings.ITERATIONS, 5)
 
 # %% [markdown]
-# ## Compute: the claims' runs (stored), the controllers' rollouts (from 04), the evidence
+# ## Read: the claims' runs (stored by 02, 03, 05), the controllers' rollouts (04), the evidence (06, 08)
 
 # %%
 claim_tables, training_tables, controller_tables = [], [], []
 for sc in measured_in:
-    training = sweep.run_sweep(experiments.paper_specs(sc, seeds, episodes, iterations))
+    training = store.load_table(experiments.paper_specs(sc, seeds, episodes, iterations))
     rollouts = experiments.fig8_rollouts(sc, seeds, episodes, iterations)
     claim_tables.append(
         verdicts.evaluate_claims(
@@ -71,52 +72,39 @@ for sc in measured_in:
     )
     training_tables.append(training)
     controller_tables.append(experiments.rollout_summary(rollouts).assign(scenario=sc))
-training = pd.concat(training_tables, ignore_index=True)
-controllers = pd.concat(controller_tables, ignore_index=True)
-# The evidence for each ablated scenario's mechanisms (05's runs) and for the timing.
+claims = pd.concat(claim_tables, ignore_index=True)
+files.write_table(claims, paths.data() / "07_claims.csv")
 ablations = {
     base: measures.run_summary(
-        experiments.run_scenarios([base], seeds, episodes, iterations, bases=[base])
+        experiments.run_scenarios([base], seeds, episodes, iterations, bases=[base], compute=False)
     )
     for base in ablation_bases
 }
-timing = evidence.timing_table()
-# The match to the authors' output (06's, for every registered scenario and gazebo's ablation).
-match_table = match.match_table(match.match_values([], ["gazebo"], seeds, episodes, iterations))
-
-# %% [markdown]
-# ## Claims and verdicts
-
-# %%
-claims = pd.concat(claim_tables, ignore_index=True)
-files.write_table(claims, paths.data() / "07_claims.csv")
-claims[
-    ["id", "scenario", "figure", "target", "mean", "ci_lo", "ci_hi", "n_seeds", "verdict", "reason"]
-]
+claims[["id", "scenario", "target", "mean", "ci_lo", "ci_hi", "n_seeds", "verdict", "reason"]]
 
 # %% [markdown]
 # ## The report
 
 # %%
 stored = store.read_all(episodes=episodes, iterations=iterations, seeds=seeds)  # these settings
-prov = provenance.provenance(seeds, store.run_info(stored), provenance.read_pipeline_log())
-text = report.build(
-    claims,
-    training=training,
-    controllers=controllers,
+data = report.ReportData(
+    claims=claims,
     settings={
-        "scenarios": measured_in,
+        "scenario": scenario,
         "seeds": seeds,
         "episodes": episodes,
         "iterations": iterations,
+        "quick": not paper_settings,
     },
-    prov=prov,
-    figures=sorted(paths.figures().glob("*.png")),
-    min_seeds=min_seed_count,
+    **report.evidence_tables(),
     ablations=ablations,
-    timing=timing,
-    match_table=match_table,
+    timing=evidence.timing_table(),
+    controllers=pd.concat(controller_tables, ignore_index=True),
+    training=pd.concat(training_tables, ignore_index=True),
+    prov=provenance.provenance(seeds, store.run_info(stored), provenance.read_pipeline_log()),
+    figures=sorted(paths.figures().glob("*.png")),
 )
+text = report.build(data)
 report_path = report.write(text)
 display(Markdown(text))
 

@@ -19,7 +19,13 @@ from replication.world import scenarios
 
 GOLDEN = json.loads((Path(__file__).parent / "data" / "python_loops_1a63a04.json").read_text())
 CASES = {
-    "qlearning, paper (a command hold on simulated time)": ("qlearning", {"alpha": 0.7}, "paper", 40, 0),
+    "qlearning, paper (a command hold on simulated time)": (
+        "qlearning",
+        {"alpha": 0.7},
+        "paper",
+        40,
+        0,
+    ),
     "qlearning, paper, rate bins and Eq. (1)": (
         "qlearning",
         {"rate_edges": (-30.0, 0.0, 30.0), "update_rule": "paper"},
@@ -29,7 +35,13 @@ CASES = {
     ),
     "dqn, learnable, per-step updates": (
         "dqn",
-        {"hidden": (8, 8), "prefill": 200, "batch": 20, "updates_per_step": 1, "prefill_mode": "reset"},
+        {
+            "hidden": (8, 8),
+            "prefill": 200,
+            "batch": 20,
+            "updates_per_step": 1,
+            "prefill_mode": "reset",
+        },
         "learnable",
         8,
         2,
@@ -65,7 +77,9 @@ def _digest(state: dict) -> str:
 @pytest.mark.parametrize("name", list(CASES))
 def test_the_compiled_loops_give_the_old_python_loops_numbers(name):
     kind, fields, sc, episodes, seed = CASES[name]
-    r = train.run(make_config(kind, **fields), scenarios.get(sc, max_iterations=400), episodes, seed)
+    r = train.run(
+        make_config(kind, **fields), scenarios.get(sc, max_iterations=400), episodes, seed
+    )
     want = GOLDEN[name]
     assert r.table["length"].tolist() == want["lengths"]
     assert r.table["epsilon"].tolist() == want["epsilon"]

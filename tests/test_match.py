@@ -80,7 +80,9 @@ def test_the_joint_log_match_counts_seeds_like_the_authors_on_every_fingerprint(
     a = evidence.authors_fingerprints()
     like = {k: a[k] for k in match.EARLY_LOG}
     unlike = {**like, "first_full_real": 3.0}  # learns, but far too early
-    rows = [{"variant": "w", "recipe": "r", "seed": s, **(like if s < 3 else unlike)} for s in range(10)]
+    rows = [
+        {"variant": "w", "recipe": "r", "seed": s, **(like if s < 3 else unlike)} for s in range(10)
+    ]
     out = match.joint_log_match(pd.DataFrame(rows)).iloc[0]
     assert (out["like"], out["seeds"]) == (3, 10)
     assert out["wilson_lo"] < 0.3 < out["wilson_hi"]
@@ -92,8 +94,25 @@ def test_match_table_labels_verdicts_and_discrimination():
     for variant, f in (("gazebo", 1.0), ("paper", 10.0)):
         for s in range(30):
             jitter = 1.0 + 0.01 * (s - 15)
-            pre.append({"variant": variant, "seed": s, **{k: a[k] * f * jitter for k, fp in match.FINGERPRINTS.items() if fp.source == "prefill"}})
-            logs.append({"variant": variant, "recipe": "2x40", "seed": s, **{k: a[k] * f * jitter for k in match.LOG_FINGERPRINTS}})
+            pre.append(
+                {
+                    "variant": variant,
+                    "seed": s,
+                    **{
+                        k: a[k] * f * jitter
+                        for k, fp in match.FINGERPRINTS.items()
+                        if fp.source == "prefill"
+                    },
+                }
+            )
+            logs.append(
+                {
+                    "variant": variant,
+                    "recipe": "2x40",
+                    "seed": s,
+                    **{k: a[k] * f * jitter for k in match.LOG_FINGERPRINTS},
+                }
+            )
     variants = {"gazebo": ("gazebo", {}), "paper": ("paper", {})}
     t = match.match_table(pd.DataFrame(pre), pd.DataFrame(logs), variants)
     g = t[t["variant"] == "gazebo"]
@@ -102,7 +121,12 @@ def test_match_table_labels_verdicts_and_discrimination():
     assert (g["failed_by"] == "paper").all()  # every fingerprint discriminates
     h = match.headline(t, "gazebo")
     assert h["in_sample"] == ["mean_steps", "steps_1", "steps_2", "zero_share_first50"]
-    assert h["matched"] == h["out_of_sample"] == h["matched_discriminating"] == len(match.FINGERPRINTS) - 4
+    assert (
+        h["matched"]
+        == h["out_of_sample"]
+        == h["matched_discriminating"]
+        == len(match.FINGERPRINTS) - 4
+    )
 
 
 def test_bad_match_settings_are_refused_naming_the_field():

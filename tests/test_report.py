@@ -285,52 +285,70 @@ def test_identical_across_finds_parameters_without_effect(training):
 
 
 # --- the document ---------------------------------------------------------------------------
+def _data(claims, **kw) -> report.ReportData:
+    settings = {
+        "scenario": "learnable",
+        "seeds": [0, 1, 2],
+        "episodes": EPISODES,
+        "iterations": CAP,
+    }
+    return report.ReportData(claims=claims, settings={**settings, **kw.pop("settings", {})}, **kw)
+
+
 def test_report_markdown(training, rollouts, tmp_path):
     claims = verdicts.evaluate_claims(training, rollouts, n_boot=500, iterations=CAP)
-    controllers = experiments.rollout_summary(rollouts)
+    claims["scenario"] = "learnable"
+    controllers = experiments.rollout_summary(rollouts).assign(scenario="learnable")
     runs = pd.DataFrame({"wall_time_s": [2.0, 3.0], "iterations": [1000, 4000], "host": ["a", "a"]})
     prov = provenance.provenance(
         [0, 1, 2], runs, {"notebooks": {"02_qlearning": 12.0}, "total_s": 30.0}
     )
-    text = report.build(
-        claims,
-        training,
-        controllers,
-        {"scenario": "learnable", "seeds": [0, 1, 2], "episodes": EPISODES, "iterations": CAP},
-        prov,
-        figures=[paths.results() / "figures" / "fig4_qlearning.png"],
-    )
-    path = report.write(text, tmp_path / "REPORT.md")
+    fig = paths.results() / "figures" / "fig4_qlearning.png"
+    data = _data(claims, training=training, controllers=controllers, prov=prov, figures=[fig])
+    path = report.write(report.build(data), tmp_path / "REPORT.md")
     body = path.read_text()
-    assert body.startswith("# Replication report")
-    n = {v: list(EXPECTED.values()).count(v) for v in stats.VERDICTS}
-    assert (
-        f"**Verdicts:** {n['reproduced']} reproduced, {n['not reproduced']} not reproduced, "
-        f"{n['inconclusive']} inconclusive, of {len(EXPECTED)} (claim, scenario) pairs." in body
-    )
+    lines = body.splitlines()
+    assert lines[0].startswith("# Replication report")
+    # the first screen: the headline, then one row per claim in the primary scenario
+    first = "\n".join(lines[:60])
+    assert "## In short" in first and "## The paper's claims in `learnable`" in first
     for cid in EXPECTED:
-        assert re.search(rf"^\| {cid} \|", body, re.M), cid
-    q1 = next(line for line in body.splitlines() if line.startswith("| Q1 | Fig. 4 |"))
-    assert q1.endswith("| 151 [101, 201] **reproduced** |")  # the `learnable` block
-    assert "| scenario | reproduced | not reproduced | inconclusive |" in body
+        assert re.search(rf"^\| {re.escape(cid)} \| ", body, re.M), cid
+    q1 = next(line for line in lines if line.startswith("| Q1 | Q-learning"))
+    assert "| reproduced |" in q1 and "151 [101, 201] against <= 400" in q1
+    assert all(len(line) <= 200 for line in lines if not line.startswith("|"))  # prose is wrapped
+    # the per-scenario table keeps a value per cell
+    header = next(line for line in lines if line.startswith("| # | scenario | measure"))
+    assert header.startswith(
+        "| # | scenario | measure | holds if | mean | CI low | CI high | seeds | verdict |"
+    )
     # The discrepancy table has one column per registered scenario, read from the registry.
-    header = next(line for line in body.splitlines() if line.startswith("| item |"))
+    header = next(line for line in lines if line.startswith("| item |"))
     for name in scenarios.REGISTRY:
         assert f"`{name}`" in header
-    row = next(line for line in body.splitlines() if line.startswith("| pitch the agents read"))
+    row = next(line for line in lines if line.startswith("| pitch the agents read"))
     cells = [c.strip() for c in row.strip("|").split("|")]
     cols = [c.strip() for c in header.strip("|").split("|")]
     for name, sc in scenarios.REGISTRY.items():
         assert cells[cols.index(f"`{name}`")] == sc.pitch_reading
     assert len(discrepancies.DISCREPANCIES) >= 12
+    assert "shared/reference" not in body  # every source is inside the repository
     # Provenance: the lock's hash, the machine, the sweep's speed.
     lock_hash = hashlib.sha256(paths.ENVIRONMENT_LOCK.read_bytes()).hexdigest()
     assert f"environment lock sha256: `{lock_hash}`" in body
     assert re.search(r"git commit: `[0-9a-f]{40}", body)
-    assert "sweep: 2 runs, 5.0 s of compute, 5000 iterations, 1000 iterations/s" in body
-    assert "pipeline: 02_qlearning 12 s; total 30 s" in body
-    assert "[fig4_qlearning.png](figures/fig4_qlearning.png)" in body
-    assert "| PID | 3 | 100 | 100 |" in body
+    assert "sweep: 2 runs, 5 s of compute, 5000 iterations, 1000 iterations/s" in body
+    assert "pipeline: 02_qlearning 12 s" in body
+    assert "![Fig. 4: Rewards for different α](figures/fig4_qlearning.png)" in body
+    assert "The paper: *Rewards for different α*" in body
+    assert "| learnable | PID | 3 | 100 | 100 |" in body
+    assert "Smoke test" not in body
+
+
+def test_a_report_of_other_settings_opens_with_a_smoke_test_banner(training, rollouts):
+    claims = verdicts.evaluate_claims(training, rollouts, n_boot=200, iterations=CAP)
+    body = report.build(_data(claims, settings={"quick": True}))
+    assert "> **Smoke test" in "\n".join(body.splitlines()[:4])
 
 
 def test_the_deviations_of_learnable_are_stated_from_the_ablation_runs(training, rollouts):
@@ -351,14 +369,14 @@ def test_the_deviations_of_learnable_are_stated_from_the_ablation_runs(training,
         | {"median_in_authors_range": [False]}
     )
     claims = verdicts.evaluate_claims(training, rollouts, n_boot=200, iterations=CAP)
-    body = report.build(claims, ablations={"learnable": ablation}, timing=timing)
+    body = report.build(_data(claims, ablations={"learnable": ablation}, timing=timing))
     assert (
         "| command_hold as paper | Q-learning | command_hold | 0 | 0.1 | 5/5 | 99 | 0/5 | never |"
         in body
     )
     assert "28-215" in body and "| paper | 1 | 12 | False |" in body
     # Without runs, no number is claimed.
-    assert "(no ablation runs given)" in report.build(claims, ablations={"learnable": None})
+    assert "(no ablation runs)" in report.build(_data(claims, ablations={"learnable": None}))
 
 
 def test_the_physics_floor_counts_the_runs_computed_in_this_pipeline_run(tmp_path):

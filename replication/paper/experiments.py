@@ -170,12 +170,15 @@ def run_scenarios(
     iterations: int | None,
     bases: Sequence[str] = ("gazebo", "learnable"),
     learners: Mapping[str, tuple[str, dict[str, Any]]] | None = None,
+    compute: bool = True,
     **sweep_kwargs,
 ) -> pd.DataFrame:
     """Notebook 05's runs: the tidy table with ``learner`` and ``variant`` columns first
-    (``learners``: only these, else :func:`scenario_specs`' choice)."""
+    (``learners``: only these, else :func:`scenario_specs`' choice); ``compute=False``
+    reads them from the store and computes none (a missing run is an error)."""
     triples = scenario_specs(names, seeds, episodes, iterations, learners, bases)
-    done = run_sweep([s for s, _, _ in triples], **sweep_kwargs)
+    specs_ = [s for s, _, _ in triples]
+    done = run_sweep(specs_, **sweep_kwargs) if compute else store.load_table(specs_)
     frames = []
     for spec, learner, variant in triples:  # one run may serve two variants: copy its rows
         t = done[done["key"] == spec.key].reset_index(drop=True)
