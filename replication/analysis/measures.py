@@ -81,20 +81,51 @@ def instability(run: pd.DataFrame) -> tuple[float, bool]:
     return float(1.0 - full[idx[0] + 1 :].mean()), False
 
 
+def moving_average(values, window: int) -> np.ndarray:
+    """The authors' moving average: the mean of each ``window`` consecutive values.
+
+    Their notebook (``Notebook/SelfBalanceDeepRLQ.ipynb`` of ``sezan92/self_balancing_robot``,
+    commit ``dd9304f``, cells 29 and 32-33; :data:`replication.authors.SOURCE`) computes
+    ``np.convolve(values, np.repeat(1.0, window) / window, "valid")`` and plots it against
+    its index: the point at episode ``e`` (from 1) averages episodes ``e ... e + window - 1``,
+    and the curve ends ``window - 1`` episodes before the run does. Fewer values than
+    ``window`` give no point (the notebook's ``convolve`` would swap its arguments);
+    ``window`` <= 1 gives the values themselves.
+    """
+    v = np.asarray(values, dtype=float)
+    if window <= 1:
+        return v.copy()
+    if len(v) < window:
+        return np.empty(0)
+    return np.convolve(v, np.repeat(1.0, window) / window, "valid")
+
+
 def moving_average_reaches(
     run: pd.DataFrame, window: int = 100, level: float = 0.95
 ) -> tuple[float, bool]:
     """The first episode (from 1) from which the mean reward of ``window`` episodes
-    reaches ``level`` of the cap, as the authors plotted it: their curve is
-    ``np.convolve(rewards, ones(window) / window, "valid")``, so its point at episode
-    ``e`` averages episodes ``e ... e + window - 1``. inf (censored) if it never does."""
+    reaches ``level`` of the cap, as the authors plotted it (:func:`moving_average`: its
+    point at episode ``e`` averages episodes ``e ... e + window - 1``). inf (censored) if
+    it never does."""
     r = run.sort_values("episode")["return"].to_numpy(dtype=float)
     cap = float(run["max_iterations"].iloc[0])
     if len(r) < window:
         return math.inf, True
-    ma = np.convolve(r, np.ones(window) / window, "valid")
-    hit = np.flatnonzero(ma >= level * cap)
+    hit = np.flatnonzero(moving_average(r, window) >= level * cap)
     return (float(hit[0] + 1), False) if len(hit) else (math.inf, True)
+
+
+#: A run *learned* if at least this share of its last :data:`LEARNED_WINDOW` episodes are
+#: full-length (:func:`learned`; the report's measure, :func:`full_fraction_last`).
+LEARNED_SHARE = 0.9
+LEARNED_WINDOW = 100
+
+
+def learned(run: pd.DataFrame) -> bool:
+    """Did the run learn: are at least :data:`LEARNED_SHARE` of its last
+    :data:`LEARNED_WINDOW` episodes full-length? (A run shorter than the window is judged
+    on all its episodes.) The one definition the figures' "k of n seeds learn" uses."""
+    return bool(full_fraction_last(run, LEARNED_WINDOW)[0] >= LEARNED_SHARE)
 
 
 def iterations_held(rollout: pd.DataFrame) -> tuple[float, bool]:

@@ -10,8 +10,9 @@ the bootstrap interval I = [lo, hi] of the mean over seeds:
   :data:`MIN_SEEDS` seeds, or if the runs are shorter than the claim's horizon while
   some seed has not shown the event yet (a censored value).
 
-:func:`bootstrap` is the one percentile bootstrap of the project: the claims' intervals
-(over per-seed values) and the figures' bands (over seeds, per episode) both use it.
+:func:`bootstrap` is the percentile bootstrap of the claims' intervals (over per-seed
+values); the figures' intervals are rliable's stratified bootstrap of the interquartile
+mean (:mod:`.curves`).
 """
 
 from __future__ import annotations
