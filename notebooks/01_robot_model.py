@@ -40,7 +40,8 @@ render_width: int = 640  # Fig. 2 render width, pixels
 render_height: int = 480  # Fig. 2 render height, pixels
 
 # %%
-from replication import figures, parameters
+from replication import parameters
+from replication.outputs import figures
 from replication.world import scenarios
 
 globals().update(parameters.check(globals()))  # the declared parameters, checked; list texts parsed

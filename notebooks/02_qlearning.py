@@ -43,8 +43,9 @@ recorded_count: int = 2  # seeds per alpha whose greedy rollout goes into the Re
 written_maximum_iterations: int = 200  # the maximum the paper writes for Q-learning (tex line 74)
 
 # %%
-from replication import figures, files, parameters, paths, recording
+from replication import files, parameters, paths, recording
 from replication.analysis import measures
+from replication.outputs import figures
 from replication.paper import experiments, settings
 from replication.runs import sweep
 
@@ -66,9 +67,16 @@ measures.run_summary(table)
 # %%
 for suffix, window in (("", None), ("_moving_average", moving_average or None)):
     fig, summary, per_seed = figures.rewards_vs_episodes(
-        table, hue="alpha", title=setting.caption, cap=iterations, moving_average=window
+        table,
+        hue="alpha",
+        title=setting.caption,
+        cap=iterations,
+        moving_average=window,
+        figure=setting.figure,
     )
     figures.show(fig, setting.stem + suffix, summary, per_seed)
+fig, estimates, outcomes = figures.final_scores(table, hue="alpha", figure=setting.figure)
+figures.show(fig, setting.stem + "_aggregate", estimates, outcomes)
 
 # %% [markdown]
 # ## Fig. 4 again, with every episode capped at the written maximum (200 iterations)
@@ -79,7 +87,11 @@ capped = sweep.run_sweep(
 )
 files.write_table(capped, paths.data() / "02_qlearning_capped_episodes.parquet")
 fig, summary, per_seed = figures.rewards_vs_episodes(
-    capped, hue="alpha", title=setting.caption, cap=written_maximum_iterations
+    capped,
+    hue="alpha",
+    title=setting.caption,
+    cap=written_maximum_iterations,
+    figure=setting.figure,
 )
 figures.show(fig, f"{setting.stem}_cap{written_maximum_iterations}", summary, per_seed)
 measures.run_summary(capped)

@@ -49,8 +49,9 @@ recorded_count: int = 2  # seeds per configuration whose greedy rollout is recor
 # %%
 import pandas as pd
 
-from replication import agents, figures, files, parameters, paths, recording
+from replication import agents, files, parameters, paths, recording
 from replication.analysis import measures
+from replication.outputs import figures
 from replication.paper import experiments, settings
 from replication.runs import sweep
 
@@ -69,7 +70,11 @@ runs = {
 
 # %%
 fig, layers = figures.dqn_architecture(
-    {f"{name}: {list(s.hidden)}": agents.DQNConfig(hidden=s.hidden) for name, s in runs.items()}
+    {
+        f"{name}: {list(s.hidden)}": agents.layer_shapes(s.hidden, len(agents.PAPER_ACTIONS))
+        for name, s in runs.items()
+    },
+    scenario,
 )
 figures.show(fig, "fig5_dqn_architecture", layers)
 layers
@@ -95,9 +100,16 @@ measures.run_summary(pd.concat(tables.values(), ignore_index=True))
 for name, s in runs.items():
     for suffix, window in (("", None), ("_moving_average", moving_average or None)):
         fig, summary, per_seed = figures.rewards_vs_episodes(
-            tables[name], hue="alpha", title=s.caption, cap=iterations, moving_average=window
+            tables[name],
+            hue="alpha",
+            title=s.caption,
+            cap=iterations,
+            moving_average=window,
+            figure=s.figure,
         )
         figures.show(fig, s.stem + suffix, summary, per_seed)
+    fig, estimates, outcomes = figures.final_scores(tables[name], hue="alpha", figure=s.figure)
+    figures.show(fig, s.stem + "_aggregate", estimates, outcomes)
 
 # %% [markdown]
 # ## Rerun recording: greedy rollouts with their Q values, and the learning curves

@@ -49,7 +49,8 @@ compare_scenario: str = "upright-com"  # the controllers again where upright is 
 report_scenarios: list = ["paper", "original-code", "learnable"]  # rolled out for the report (07)
 
 # %%
-from replication import env, figures, files, parameters, paths, recording
+from replication import env, files, parameters, paths, recording
+from replication.outputs import figures
 from replication.paper import experiments, settings
 
 globals().update(parameters.check(globals()))  # the declared parameters, checked; list texts parsed
@@ -81,7 +82,7 @@ summary
 # %%
 limit = env.true_pitch_limit(scenario)
 fig, data = figures.pitch_response(rollouts, limit=limit, paper_caption=settings.FIG8_DQN.caption)
-figures.show(fig, stem, summary, data)
+figures.show(fig, stem, summary, data, scenario=scenario)
 fig, data = figures.pitch_response(rollouts, limit=limit, max_time=0.5)
 figures.show(fig, stem + "_first_half_second", None, data)
 
@@ -96,7 +97,7 @@ figures.show(fig, stem + "_first_half_second", None, data)
 compared = experiments.run_fig8(compare_scenario, seeds, episodes, iterations, include_dqn=False)
 compared_summary = experiments.rollout_summary(compared)
 fig, data = figures.pitch_response(compared, limit=env.true_pitch_limit(compare_scenario))
-figures.show(fig, f"{stem}_{compare_scenario}", compared_summary, data)
+figures.show(fig, f"{stem}_{compare_scenario}", compared_summary, data, scenario=compare_scenario)
 compared_summary
 
 # %% [markdown]

@@ -44,8 +44,9 @@ moving_average: int = 100  # the authors' smoothing window (0: off)
 recorded_count: int = 1  # seeds per learner and variant rolled out in the recording
 
 # %%
-from replication import figures, files, parameters, paths, recording
+from replication import files, parameters, paths, recording
 from replication.analysis import measures
+from replication.outputs import figures
 from replication.paper import experiments
 from replication.world import scenarios
 
@@ -81,6 +82,10 @@ for stem, variants in groups.items():
             moving_average=window,
         )
         figures.show(fig, stem + suffix, curves, per_seed)
+    fig, estimates, outcomes = figures.final_scores_grid(
+        table[table["variant"].isin(variants)], row="learner", col="variant"
+    )
+    figures.show(fig, stem + "_aggregate", estimates, outcomes)
 
 # %% [markdown]
 # ## Rerun recording: a greedy rollout of each learner under each variant, and the learning curves

@@ -49,7 +49,8 @@ drawn_episodes: int = 120  # first episodes drawn of each training log
 # %%
 import pandas as pd
 
-from replication import authors, evidence, figures, files, parameters, paths
+from replication import authors, evidence, files, parameters, paths
+from replication.outputs import figures
 from replication.paper import experiments, match
 
 globals().update(parameters.check(globals()))  # the declared parameters, checked; list texts parsed
@@ -83,9 +84,12 @@ table.pivot_table(
 
 # %%
 traces = {"authors (cell 23)": evidence.authors_prefill_qy()}
-for sc in dict.fromkeys([scenario, "paper"]):
-    traces[f"{sc}, seed {seeds[0]}"] = evidence.simulate_prefill(sc, seeds[0])
-fig, data = figures.prefill_traces(traces, evidence.authors_fingerprints()["quantum"])
+simulated = {f"{sc}, seed {seeds[0]}": sc for sc in dict.fromkeys([scenario, "paper"])}
+for label, sc in simulated.items():
+    traces[label] = evidence.simulate_prefill(sc, seeds[0])
+fig, data = figures.prefill_traces(
+    traces, evidence.authors_fingerprints()["quantum"], scenarios=simulated
+)
 figures.show(fig, "fig_authors_prefill", data)
 
 # %% [markdown]
@@ -98,5 +102,6 @@ headline = experiments.run_scenarios([scenario], seeds, episodes, iterations, ()
 for seed, lengths in match.log_lengths(headline).items():
     logs[f"{scenario}, seed {seed}"] = lengths
 caps = {label: iterations for label in logs} | {"authors (cell 28)": authors.NOTEBOOK_ITERATIONS}
-fig, data = figures.episode_logs(logs, episodes=drawn_episodes, cap=caps)
+simulated = {label: scenario for label in logs if label != "authors (cell 28)"}
+fig, data = figures.episode_logs(logs, episodes=drawn_episodes, cap=caps, scenarios=simulated)
 figures.show(fig, "fig_authors_log", data)

@@ -13,8 +13,8 @@ import matplotlib.pyplot as plt
 import pandas as pd
 import pytest
 
-from replication import figures, files, recording
-from replication.outputs import report
+from replication import files, recording
+from replication.outputs import figures, report
 from replication.runs import executors, spec, store, sweep
 
 TINY = {"scenario": "learnable", "episodes": 4, "iterations": 40}
@@ -52,6 +52,7 @@ def test_write_table_by_suffix(tmp_path):
 def test_a_failed_figure_save_leaves_no_partial_file(tmp_path, monkeypatch):
     fig, ax = plt.subplots()
     ax.plot([0, 1])
+    ax.set_title("x")  # the figure names its scenario
     real = fig.savefig
 
     def savefig(path, **kw):
@@ -62,7 +63,7 @@ def test_a_failed_figure_save_leaves_no_partial_file(tmp_path, monkeypatch):
 
     monkeypatch.setattr(fig, "savefig", savefig)
     with pytest.raises(OSError, match="No space"):
-        figures.save(fig, "fig_x", pd.DataFrame({"a": [1]}), directory=tmp_path)
+        figures.save(fig, "fig_x", pd.DataFrame({"a": [1]}), directory=tmp_path, scenario="x")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["fig_x.png"]  # complete, renamed
 
 

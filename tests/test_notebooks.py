@@ -45,6 +45,7 @@ OUTPUTS = {
         *_fig("fig4_qlearning", seeds=True),
         *_fig("fig4_qlearning_moving_average", seeds=True),
         *_fig("fig4_qlearning_cap200", seeds=True),
+        *_fig("fig4_qlearning_aggregate", seeds=True),
         "data/02_qlearning_episodes.parquet",
         "data/02_qlearning_capped_episodes.parquet",
         "recordings/02_qlearning.rrd",
@@ -55,6 +56,7 @@ OUTPUTS = {
         *_fig("fig6_dqn_run1", seeds=True),
         *_fig("fig7_dqn_run2", seeds=True),
         *_fig("fig7_dqn_run2_moving_average", seeds=True),
+        *_fig("fig7_dqn_run2_aggregate", seeds=True),
         "data/03_dqn_run1_episodes.parquet",
         "recordings/03_dqn.rrd",
         "recordings/03_dqn.rbl",  # its blueprint
@@ -75,6 +77,7 @@ OUTPUTS = {
         *_fig("fig_scenarios", seeds=True),
         *_fig("fig_ablation_gazebo", seeds=True),
         *_fig("fig_ablation_learnable", seeds=True),
+        *_fig("fig_ablation_gazebo_aggregate", seeds=True),
         "data/05_scenarios_episodes.parquet",
         "data/05_scenarios_summary.csv",
         "recordings/05_scenarios.rrd",
@@ -184,15 +187,19 @@ def test_notebook_executes_and_writes_its_outputs(name, results):
         fig4 = pd.read_csv(results / "figures/fig4_qlearning.csv")
         assert list(fig4.columns) == [
             "alpha",
+            "scenario",
             "episode",
+            "iqm",
+            "iqm_lo",
+            "iqm_hi",
             "mean",
-            "ci_lo",
-            "ci_hi",
-            "n_seeds",
             "median",
+            "n_seeds",
         ]
+        assert (fig4["scenario"] == "gazebo").all()
         merged = fig4.merge(table, on=["alpha", "episode"])
-        assert (merged["mean"] == merged["return"]).all()  # one seed: the mean is the run
+        assert (merged["iqm"] == merged["return"]).all()  # one seed: the IQM is the run
+        assert (merged["mean"] == merged["return"]).all()
     if name == "04_controllers":
         summary = pd.read_csv(results / "data/04_controllers_summary.csv")
         assert {"PID", "fuzzy P", "LQR (authors)"} <= set(summary["controller"])

@@ -1,3 +1,3 @@
 """The documents: what produced the results (:mod:`.provenance`) and the Markdown report
-(:mod:`.report`). Figures and recordings are :mod:`replication.figures` and
-:mod:`replication.recording`."""
+(:mod:`.report`). The figures are :mod:`.figures` (a package, one module per kind); the
+recordings are :mod:`replication.recording`."""
