@@ -38,13 +38,16 @@ def outcome_lines(table: pd.DataFrame, cap: float | None) -> tuple[str, str]:
     return learn_text(*curves.learned_count(table)), reach_text(*curves.reached_count(table), cap)
 
 
-def learned_note(cap: float | None) -> str:
-    """What "learn" means, for a figure's foot."""
+def learned_note(table: pd.DataFrame, cap: float | None) -> str:
+    """What "learn" means, for a figure's foot (runs shorter than the window are judged
+    on all their episodes)."""
     full = f" ({cap:g} iterations)" if cap is not None else ""
-    return (
-        f"learn: ≥ {measures.LEARNED_SHARE * 100:.0f} % of the last {measures.LEARNED_WINDOW} "
-        f"episodes full-length{full}"
-    )
+    share = f"learn: ≥ {measures.LEARNED_SHARE * 100:.0f} %"
+    window = measures.LEARNED_WINDOW
+    episodes = int(table.groupby("seed")["episode"].nunique().max()) if len(table) else 0
+    if episodes < window:
+        return f"{share} of all {episodes} episodes full-length{full} (runs shorter than {window})"
+    return f"{share} of the last {window} episodes full-length{full}"
 
 
 def moving_average_text(window: int) -> str:
@@ -126,7 +129,7 @@ def _finish(ax: plt.Axes, cap: float | None) -> None:
     ax.set_xlim(left=0)
 
 
-def _raw_legend(fig: plt.Figure, window: int, cap: float | None) -> None:
+def _raw_legend(fig: plt.Figure, table: pd.DataFrame, window: int, cap: float | None) -> None:
     handles = [
         plt.Line2D([], [], color="0.3", alpha=0.35, lw=0.8),
         plt.Line2D([], [], color="0.3", lw=1.2),
@@ -145,7 +148,8 @@ def _raw_legend(fig: plt.Figure, window: int, cap: float | None) -> None:
         frameon=False,
         fontsize=8,
     )
-    fig.text(0.5, 0.04 / height, learned_note(cap), ha="center", va="bottom", fontsize=7.5)
+    note = learned_note(table, cap)
+    fig.text(0.5, 0.04 / height, note, ha="center", va="bottom", fontsize=7.5)
 
 
 def _as_run(table, hue, groups, labels, window, cap, suptitle) -> plt.Figure:
@@ -167,7 +171,7 @@ def _as_run(table, hue, groups, labels, window, cap, suptitle) -> plt.Figure:
         ax.set_xlabel("Episodes")
     axes[0][0].set_ylabel("Rewards")
     fig.suptitle(suptitle)
-    _raw_legend(fig, window, cap)
+    _raw_legend(fig, table, window, cap)
     fig.tight_layout(rect=(0, 0.6 / fig.get_figheight(), 1, 1))
     return fig
 
@@ -182,6 +186,8 @@ def _smoothed(table, hue, groups, labels, summary, per_seed, window, cap, suptit
         text = f"{label}: {learn}, {reach}; {_drawn(rows, split)}"
         _summary_curve(ax, rows, seeds, split, colour, text)
     _finish(ax, cap)
+    if summary.empty:  # nothing drawn: the axis still spans the runs
+        ax.set_xlim(0, max(int(table["episode"].max()), 1))
     handles, texts = ax.get_legend_handles_labels()
     ax.legend(
         handles,
@@ -191,7 +197,7 @@ def _smoothed(table, hue, groups, labels, summary, per_seed, window, cap, suptit
         loc="upper center",
         bbox_to_anchor=(0.5, -0.14),
         ncol=1,
-        title=f"{moving_average_text(window)}\n{learned_note(cap)}",
+        title=f"{moving_average_text(window)}\n{learned_note(table, cap)}",
         title_fontsize=7.5,
     )
     ax.set_title(suptitle)
@@ -329,10 +335,10 @@ def rewards_grid(
     height = fig.get_figheight()  # the title's and the legend's room in inches, however tall
     top = 1 - 0.6 / height
     if moving_average is None:
-        _raw_legend(fig, window, curves.cap_of(table, cap))
+        _raw_legend(fig, table, window, curves.cap_of(table, cap))
         fig.tight_layout(rect=(0, 0.6 / height, 1, top))
     else:
-        note = f"{moving_average_text(moving_average)}; {learned_note(curves.cap_of(table, cap))}"
+        note = f"{moving_average_text(moving_average)}; {learned_note(table, curves.cap_of(table, cap))}"
         fig.text(0.5, 0.04 / height, note, ha="center", va="bottom", fontsize=7.5)
         fig.tight_layout(rect=(0, 0.3 / height, 1, top))
     return fig, pd.concat(summaries, ignore_index=True), pd.concat(seeds, ignore_index=True)

@@ -87,6 +87,13 @@ def iteration_text(sc: scenarios.Scenario) -> str:
     return f"{sc.control_period} physics steps of {dt} ({sc.iteration_seconds * 1000:g} ms)"
 
 
+def _two_lines(text: str) -> str:
+    """``text`` broken once, after its comma or before its parenthesis."""
+    if ", " in text:
+        return text.replace(", ", ",\n", 1)
+    return text.replace(" (", "\n(", 1)
+
+
 def _blocks(labels: Mapping[str, str], sc: scenarios.Scenario) -> pd.DataFrame:
     """A diagram's blocks and their labels, with the scenario drawn."""
     return pd.DataFrame(
@@ -191,14 +198,14 @@ def controller_block_diagram(scenario=None) -> tuple[plt.Figure, pd.DataFrame]:
     dx = r / width
     labels = {
         "controller": "Controller\n(policy or control law)",
-        "plant": f"Robot (MuJoCo)\none iteration:\n{iteration_text(sc)}",
+        "plant": "Robot (MuJoCo)\none iteration:\n" + _two_lines(iteration_text(sc)),
         "sensor": f"IMU\npitch reading: {sc.pitch_reading}",
     }
     boxes = {
         "controller": _box(
             ax, (0.42, sy), labels["controller"], w=0.22, h=0.26, colour=style.CONTROLLER_COLOUR
         ),
-        "plant": _box(ax, (0.74, sy), labels["plant"], w=0.22, h=0.26),
+        "plant": _box(ax, (0.74, sy), labels["plant"], w=0.25, h=0.3),
         "sensor": _box(
             ax, (0.58, 0.16), labels["sensor"], w=0.22, h=0.24, colour=style.SENSOR_COLOUR
         ),

@@ -169,8 +169,6 @@ def check_titled(fig: plt.Figure, names: Iterable[str]) -> None:
     """Raises :class:`FigureError` unless every scenario in ``names`` is in a title."""
     names = [n for n in dict.fromkeys(names) if n]
     text = title_texts(fig)
-    if not names:
-        fail(FigureError, "scenario", None, "the scenario the figure was drawn from")
     missing = [n for n in names if n not in text]
     if missing:
         fail(FigureError, "title", text, f"a title naming every scenario drawn ({missing})")
@@ -199,10 +197,13 @@ def save(
 
     Raises:
         FigureError: before anything is written, if a table has no ``scenario`` column
-            and ``scenario`` is not given, or if a scenario drawn is not in a title.
+            and ``scenario`` is not given (or there is no table and no ``scenario``), or
+            if a scenario drawn is not in a title.
     """
     given = {k: t for k, t in (("csv", data), ("seeds", seeds)) if t is not None}
     try:
+        if not given and not scenario:
+            fail(FigureError, "scenario", None, "the scenario of a figure without data")
         tables = _named(given, scenario)
         drawn = [str(s) for t in tables.values() for s in t["scenario"].dropna().unique()]
         check_titled(fig, [*drawn, *([scenario] if scenario else [])])
