@@ -209,6 +209,18 @@ def test_curve_stats_name_the_scenario_and_one_seed_is_its_own_iqm():
     assert smoothed["episode"].tolist() == list(range(1, 22))  # 30 - 10 + 1 windows
 
 
+def test_the_same_table_gives_the_same_figure_data_whatever_numpys_global_state():
+    table = _table(alphas=(0.7,), learners=(0, 1, 2), episodes=40)
+    np.random.seed(1)
+    fig, first, _ = figures.rewards_vs_episodes(table, moving_average=10)
+    plt.close(fig)
+    np.random.seed(2)
+    fig, again, _ = figures.rewards_vs_episodes(table, moving_average=10)
+    plt.close(fig)
+    pd.testing.assert_frame_equal(first, again)
+    assert (first["iqm_lo"] < first["iqm_hi"]).any()  # the intervals are not degenerate
+
+
 # --- identical runs -------------------------------------------------------------------------
 def test_identical_alphas_are_one_curve_labelled_identical():
     table = _table(identical=True)
