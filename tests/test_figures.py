@@ -326,7 +326,8 @@ def test_raw_panels_draw_the_median_and_each_seeds_authors_moving_average():
 def test_fewer_episodes_than_the_window_say_so():
     fig, summary, _ = figures.rewards_vs_episodes(_table(episodes=5), moving_average=10)
     assert summary.empty
-    assert "fewer episodes than the window" in _legend_texts(fig)[0]
+    assert "no point: runs shorter than the window" in _legend_texts(fig)[0]
+    assert fig.axes[0].get_xlim() == (0.0, 5.0)
     plt.close(fig)
 
 

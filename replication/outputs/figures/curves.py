@@ -93,7 +93,7 @@ def _raw_panel(ax: plt.Axes, sub: pd.DataFrame, colour, window: int) -> None:
 def _drawn(summary: pd.DataFrame, split: bool) -> str:
     """What :func:`_summary_curve` draws for one curve."""
     if summary.empty:
-        return "no point: fewer episodes than the window"
+        return "no point: runs shorter than the window"
     return "each seed" if split else "IQM, 95 % CI"
 
 
@@ -274,8 +274,10 @@ def _grid_panel(
     else:
         split = curves.seeds_split(sub, top)
         _summary_curve(ax, s, p, split, colour, None)
-        drawn = f"; {_drawn(s, split)}"
+        drawn = f"\n{_drawn(s, split)}"
     _finish(ax, top)
+    if s.empty:  # nothing drawn: the axis still spans the runs
+        ax.set_xlim(0, max(int(sub["episode"].max()), 1))
     return drawn, s, p
 
 
@@ -326,7 +328,7 @@ def rewards_grid(
             summaries.append(s)
             seeds.append(p)
             learn, reach = outcome_lines(sub, top)
-            ax.set_title(f"{style.display_label(c)}\n{learn}{drawn}\n{reach}", fontsize=8)
+            ax.set_title(f"{style.display_label(c)}\n{learn}\n{reach}{drawn}", fontsize=8)
             ax.set_xlabel("Episodes" if i == len(rows) - 1 else "")
             ax.set_ylabel(f"{style.display_label(r)}\nRewards" if j == 0 else "", fontsize=8)
     style.show_tick_labels_of_every_column(axes)
