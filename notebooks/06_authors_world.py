@@ -56,7 +56,8 @@ import json
 
 import pandas as pd
 
-from replication import authors, evidence, figures, files, parameters, paths
+from replication import authors, evidence, files, parameters, paths
+from replication.outputs import figures
 from replication.paper import draws, experiments, match
 
 globals().update(parameters.check(globals()))  # the declared parameters, checked; list texts parsed
@@ -165,9 +166,12 @@ figures.show(fig, f"fig_authors_latency_{scenario}", data)
 
 # %%
 traces = {"authors (cell 23)": evidence.authors_prefill_qy()}
-for sc in dict.fromkeys([scenario, "paper"]):
-    traces[f"{sc}, seed {seeds[0]}"] = evidence.simulate_prefill(sc, seeds[0])
-fig, data = figures.prefill_traces(traces, evidence.authors_fingerprints()["quantum"])
+simulated = {f"{sc}, seed {seeds[0]}": sc for sc in dict.fromkeys([scenario, "paper"])}
+for label, sc in simulated.items():
+    traces[label] = evidence.simulate_prefill(sc, seeds[0])
+fig, data = figures.prefill_traces(
+    traces, evidence.authors_fingerprints()["quantum"], scenarios=simulated
+)
 figures.show(fig, "fig_authors_prefill", data)
 
 # %% [markdown]
@@ -180,5 +184,8 @@ for seed, lengths in match.log_lengths(full_runs[full_runs["seed"].isin(seeds)])
 caps = {label: iterations for label in logs_drawn} | {
     "authors (cell 28)": authors.NOTEBOOK_ITERATIONS
 }
-fig, data = figures.episode_logs(logs_drawn, episodes=drawn_episodes, cap=caps)
+simulated = {label: scenario for label in logs_drawn if label != "authors (cell 28)"}
+fig, data = figures.episode_logs(
+    logs_drawn, episodes=drawn_episodes, cap=caps, scenarios=simulated
+)
 figures.show(fig, "fig_authors_log", data)
