@@ -155,9 +155,10 @@ rates[rates["variant"] == scenario]
 # ## The network's latency: iterations whose action the network computed, longer
 
 # %%
-latency_logs = draws.log_values(latency_runs, iterations)
+latency_logs = draws.log_values(latency_runs, iterations).assign(scenario=scenario)
+what = {k: match.FINGERPRINTS[k].what for k in match.EARLY_LOG}
 fig, data = figures.log_fingerprints_by_variant(
-    latency_logs, evidence.authors_fingerprints(), match.EARLY_LOG
+    latency_logs, evidence.authors_fingerprints(), match.EARLY_LOG, what
 )
 figures.show(fig, f"fig_authors_latency_{scenario}", data)
 
@@ -185,7 +186,5 @@ caps = {label: iterations for label in logs_drawn} | {
     "authors (cell 28)": authors.NOTEBOOK_ITERATIONS
 }
 simulated = {label: scenario for label in logs_drawn if label != "authors (cell 28)"}
-fig, data = figures.episode_logs(
-    logs_drawn, episodes=drawn_episodes, cap=caps, scenarios=simulated
-)
+fig, data = figures.episode_logs(logs_drawn, episodes=drawn_episodes, cap=caps, scenarios=simulated)
 figures.show(fig, "fig_authors_log", data)

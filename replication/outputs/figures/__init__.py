@@ -11,7 +11,8 @@ kind; the functions the notebooks call are importable from here
   :func:`controller_block_diagram`, Fig. 5 :func:`dqn_architecture`;
 * :mod:`.robot` -- Fig. 2 :func:`robot_render`;
 * :mod:`.responses` -- Fig. 8 :func:`pitch_response`;
-* :mod:`.authors` -- the authors' pre-fill walk and episode log beside a scenario's.
+* :mod:`.authors` -- the authors' pre-fill walk and episode log beside a scenario's;
+* :mod:`.evidence` -- the log's fingerprints per seed and variant beside the authors'.
 
 The statistics are :mod:`replication.analysis.curves`'.
 """
@@ -24,6 +25,7 @@ from replication.outputs.figures.diagrams import (
     dqn_architecture,
     model_block_diagram,
 )
+from replication.outputs.figures.evidence import log_fingerprints_by_variant
 from replication.outputs.figures.responses import pitch_response
 from replication.outputs.figures.robot import robot_render
 from replication.outputs.figures.style import FigureError, save, show
@@ -35,6 +37,7 @@ __all__ = [
     "episode_logs",
     "final_scores",
     "final_scores_grid",
+    "log_fingerprints_by_variant",
     "model_block_diagram",
     "pitch_response",
     "prefill_traces",
