@@ -202,7 +202,11 @@ class Scenario:
 
     @property
     def iteration_seconds(self) -> float:
-        """Simulated seconds per agent iteration."""
+        """Simulated seconds per agent iteration, on average: ``control_period`` physics
+        steps, or in a world that draws them, the mean of ``steps_per_iteration``."""
+        if self.steps_per_iteration:
+            mean = sum(k * p for k, p in enumerate(self.steps_per_iteration))
+            return mean * self.physics_dt
         return self.control_period * self.physics_dt
 
     @property
