@@ -4,7 +4,7 @@ Each figure's runs are built here from its :mod:`~replication.paper.settings` re
 notebook and the report ask for the same runs (the same keys) and the second finds them in
 the store. Fig. 8's rollouts (the classical controllers of the authors' earlier paper
 beside a model-based LQR and the trained DQN) are written by notebook 04 to
-:func:`rollouts_path` for each scenario it is given; the report (notebook 06) reads them
+:func:`rollouts_path` for each scenario it is given; the report (notebook 07) reads them
 back with :func:`fig8_rollouts` and computes only what is missing.
 """
 
