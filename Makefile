@@ -87,13 +87,13 @@ replicate: $(STAMP)  ## every notebook into results/ (QUICK=1, SEEDS="0 1", SCEN
 lab: $(STAMP)  ## JupyterLab on notebooks/ (the .py notebooks open as notebooks, kernel 'replication'; replication/lab.py)
 	@$(VENV)/bin/jupyter kernelspec list 2>/dev/null | grep -q '^ *replication ' || \
 		$(PY) -m ipykernel install --sys-prefix --name replication --display-name "replication (.venv)" >/dev/null
-	$(PY) -m replication.lab --notebook-dir=notebooks $(if $(filter 0,$(shell id -u)),--allow-root)
+	$(PY) -m replication.outputs.lab --notebook-dir=notebooks $(if $(filter 0,$(shell id -u)),--allow-root)
 
 WEB ?=
 PORT ?= 9090
 view: $(STAMP)  ## the Rerun viewer on a recording and its blueprint (RRD=path; WEB=1, or no $$DISPLAY: web viewer on 127.0.0.1:PORT)
 	@test -n "$(RRD)" || { echo "no recording: run 'make replicate' first or pass RRD=path.rrd"; exit 1; }
-	$(PY) -m replication.viewer $(if $(WEB),--web) --port $(PORT) $(RRD)
+	$(PY) -m replication.outputs.viewer $(if $(WEB),--web) --port $(PORT) $(RRD)
 
 # Optional (not part of test): the web viewer in headless Chromium with software GL
 # (Debian's chromium, installed if missing), a screenshot, and a check it is not blank.

@@ -43,8 +43,9 @@ recorded_count: int = 2  # seeds per alpha whose greedy rollout goes into the Re
 written_maximum_iterations: int = 200  # the maximum the paper writes for Q-learning (tex line 74)
 
 # %%
-from replication import figures, files, parameters, paths, recording
+from replication import figures, files, parameters, paths
 from replication.analysis import measures
+from replication.outputs import recording
 from replication.paper import experiments, settings
 from replication.runs import sweep
 

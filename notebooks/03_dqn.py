@@ -49,8 +49,9 @@ recorded_count: int = 2  # seeds per configuration whose greedy rollout is recor
 # %%
 import pandas as pd
 
-from replication import agents, figures, files, parameters, paths, recording
+from replication import agents, figures, files, parameters, paths
 from replication.analysis import measures
+from replication.outputs import recording
 from replication.paper import experiments, settings
 from replication.runs import sweep
 

@@ -49,7 +49,8 @@ compare_scenario: str = "upright-com"  # the controllers again where upright is 
 report_scenarios: list = ["paper", "original-code", "learnable"]  # rolled out for the report (07)
 
 # %%
-from replication import env, figures, files, parameters, paths, recording
+from replication import env, figures, files, parameters, paths
+from replication.outputs import recording
 from replication.paper import experiments, settings
 
 globals().update(parameters.check(globals()))  # the declared parameters, checked; list texts parsed

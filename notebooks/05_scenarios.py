@@ -44,8 +44,9 @@ moving_average: int = 100  # the authors' smoothing window (0: off)
 recorded_count: int = 1  # seeds per learner and variant rolled out in the recording
 
 # %%
-from replication import figures, files, parameters, paths, recording
+from replication import figures, files, parameters, paths
 from replication.analysis import measures
+from replication.outputs import recording
 from replication.paper import experiments
 from replication.world import scenarios
 

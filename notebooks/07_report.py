@@ -47,9 +47,9 @@ min_seed_count: int = 3  # fewer seeds than this make every verdict inconclusive
 import pandas as pd
 from IPython.display import Markdown, display
 
-from replication import evidence, files, parameters, paths, recording
+from replication import evidence, files, parameters, paths
 from replication.analysis import measures
-from replication.outputs import provenance, report
+from replication.outputs import provenance, recording, report
 from replication.paper import experiments, match, verdicts
 from replication.runs import store, sweep
 

@@ -13,8 +13,8 @@ import matplotlib.pyplot as plt
 import pandas as pd
 import pytest
 
-from replication import figures, files, recording
-from replication.outputs import report
+from replication import figures, files
+from replication.outputs import recording, report
 from replication.runs import executors, spec, store, sweep
 
 TINY = {"scenario": "learnable", "episodes": 4, "iterations": 40}

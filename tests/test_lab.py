@@ -1,6 +1,6 @@
 """``make lab``: a fresh JupyterLab server opening every notebook logs no error.
 
-One server is started as ``make lab`` starts it (:func:`replication.lab.lab_command`), on a
+One server is started as ``make lab`` starts it (:func:`replication.outputs.lab.lab_command`), on a
 free port with a token. For each notebook it does what JupyterLab's first load of it does
 on the wire: the page, the notebook through jupytext's contents manager, a session with
 the ``replication`` kernel, a kernel websocket closed before its handshake (the race
@@ -25,7 +25,8 @@ from pathlib import Path
 import pytest
 from tornado.websocket import websocket_connect
 
-from replication import lab, paths
+from replication import paths
+from replication.outputs import lab
 
 #: A real server and seven kernels: 40 s on an idle 2-core machine, minutes on a loaded
 #: one, so these run in ``make test-lab`` (marker ``lab``), not in ``make test``.

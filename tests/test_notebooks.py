@@ -16,7 +16,8 @@ import jupytext
 import pandas as pd
 import pytest
 
-from replication import paths, pipeline, recording
+from replication import paths, pipeline
+from replication.outputs import recording
 from replication.paper import experiments, settings
 from replication.world import scenarios
 

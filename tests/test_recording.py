@@ -11,8 +11,9 @@ import pandas as pd
 import pytest
 import rerun.blueprint as rrb
 
-from replication import controllers, env, recording
+from replication import controllers, env
 from replication.agents import GreedyQTable, QLearningConfig
+from replication.outputs import recording
 from replication.world import model
 
 RERUN = Path(sys.executable).parent / "rerun"

@@ -1,6 +1,6 @@
 """``make view WEB=1``: the web viewer served on 127.0.0.1 with the recording and its blueprint.
 
-Runs what ``make view`` runs (``python -m replication.viewer --web``) on a small recording,
+Runs what ``make view`` runs (``python -m replication.outputs.viewer --web``) on a small recording,
 fetches the viewer page and both files over HTTP from the URL it prints, stops it, and
 checks that nothing it started is left running or listening.
 """
@@ -18,7 +18,8 @@ from pathlib import Path
 
 import pytest
 
-from replication import controllers, env, recording, viewer
+from replication import controllers, env
+from replication.outputs import recording, viewer
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -62,7 +63,7 @@ def _processes_mentioning(text: str) -> list[int]:
 
 def test_make_view_web_serves_the_page_and_the_recording_then_stops(rrd):
     proc = subprocess.Popen(
-        [sys.executable, "-m", "replication.viewer", "--web", "--port", "0", str(rrd)],
+        [sys.executable, "-m", "replication.outputs.viewer", "--web", "--port", "0", str(rrd)],
         cwd=REPO,
         stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT,

@@ -1,7 +1,7 @@
 """``make check-viewer``: Rerun's web viewer on a recording, screenshotted in headless Chromium.
 
 The real-browser check of the recordings and their blueprints: serves the recording with
-:class:`replication.viewer.WebViewer`, opens the page in Debian's ``chromium`` (headless,
+:class:`replication.outputs.viewer.WebViewer`, opens the page in Debian's ``chromium`` (headless,
 software GL: ``--use-angle=swiftshader --enable-unsafe-swiftshader``), drives it over the
 Chrome DevTools protocol (``--remote-debugging-port``), and saves a screenshot once the
 viewer has drawn and the picture has settled. It fails when the canvas is blank: the
@@ -31,7 +31,8 @@ import numpy as np
 from PIL import Image
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-from replication import lifetime, viewer  # noqa: E402
+from replication import lifetime  # noqa: E402
+from replication.outputs import viewer  # noqa: E402
 
 CHROMIUM_FLAGS = (
     "--headless",

@@ -1,3 +1,4 @@
-"""The documents: what produced the results (:mod:`.provenance`) and the Markdown report
-(:mod:`.report`). Figures and recordings are :mod:`replication.figures` and
-:mod:`replication.recording`."""
+"""The documents: what produced the results (:mod:`.provenance`), the Markdown report
+(:mod:`.report`), Rerun recordings and their layouts (:mod:`.recording`), the viewer
+(:mod:`.viewer`) and JupyterLab with the project's settings (:mod:`.lab`). Figures are
+:mod:`replication.figures`."""

@@ -215,7 +215,7 @@ def controller_rollouts(
         iterations: the iteration cap (scenario override ``max_iterations``).
         learned: seed -> a trained greedy policy to roll out beside the controllers
             (e.g. from :func:`trained_policies`).
-        recording: a :class:`replication.recording.Recording` to log the rollouts to.
+        recording: a :class:`replication.outputs.recording.Recording` to log the rollouts to.
         record_seeds: the seeds logged to ``recording`` (default: all).
 
     Returns:

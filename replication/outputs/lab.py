@@ -1,6 +1,6 @@
 """``make lab``: JupyterLab on ``notebooks/`` with the project's settings.
 
-``python -m replication.lab [jupyter lab options]`` (what ``make lab`` runs)
+``python -m replication.outputs.lab [jupyter lab options]`` (what ``make lab`` runs)
 
 * writes the venv's JupyterLab ``overrides.json`` (the jupytext ``.py`` notebooks open as
   notebooks) only when its content differs, so an unchanged file keeps its mtime;
@@ -39,7 +39,7 @@ LAB_OVERRIDES = {
 }
 #: The server options ``make lab`` (and the tests' server) pass to ``jupyter lab``.
 SERVER_OPTIONS = (
-    "--ServerApp.kernel_websocket_connection_class=replication.lab.KernelWebsocketConnection",
+    "--ServerApp.kernel_websocket_connection_class=replication.outputs.lab.KernelWebsocketConnection",
     "--MappingKernelManager.transport_encryption=auto",
 )
 

@@ -1,6 +1,6 @@
 """Looking at a recording: Rerun's native viewer, or its web viewer served on 127.0.0.1.
 
-``make view`` runs ``python -m replication.viewer``. With a display it starts the native
+``make view`` runs ``python -m replication.outputs.viewer``. With a display it starts the native
 viewer on the recording and its blueprint (``<name>.rbl`` beside ``<name>.rrd``). With
 ``--web`` (``make view WEB=1``), or when there is no ``$DISPLAY``, it serves instead:
 
@@ -221,7 +221,7 @@ def native(rrd: Path) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
-        prog="python -m replication.viewer",
+        prog="python -m replication.outputs.viewer",
         description="Open a recording in Rerun's viewer: native with a display, else (or "
         "with --web) the web viewer served on 127.0.0.1.",
     )
