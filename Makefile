@@ -77,32 +77,31 @@ clean:  ## remove the venv and caches
 SEEDS ?=
 SCENARIO ?=
 QUICK ?=
-RRD ?= $(firstword $(sort $(wildcard results/recordings/*.rrd)))
+RRD ?=
 
 replicate: $(STAMP)  ## every notebook into results/ (QUICK=1, SEEDS="0 1", SCENARIO=name)
 	@$(VENV)/bin/jupyter kernelspec list 2>/dev/null | grep -q '^ *replication ' || \
 		$(PY) -m ipykernel install --sys-prefix --name replication --display-name "replication (.venv)" >/dev/null
 	$(PY) -m replication.pipeline $(if $(QUICK),--quick) $(if $(SEEDS),--seeds $(SEEDS)) $(if $(SCENARIO),--scenario $(SCENARIO))
 
-lab: $(STAMP)  ## JupyterLab on notebooks/ (the .py notebooks open as notebooks, kernel 'replication'; replication/lab.py)
+lab: $(STAMP)  ## JupyterLab on notebooks/ (the .py notebooks open as notebooks, kernel 'replication'; as root it says it adds --allow-root)
 	@$(VENV)/bin/jupyter kernelspec list 2>/dev/null | grep -q '^ *replication ' || \
 		$(PY) -m ipykernel install --sys-prefix --name replication --display-name "replication (.venv)" >/dev/null
-	$(PY) -m replication.outputs.lab --notebook-dir=notebooks $(if $(filter 0,$(shell id -u)),--allow-root)
+	$(PY) -m replication.outputs.lab --notebook-dir=notebooks
 
 WEB ?=
 PORT ?= 9090
-view: $(STAMP)  ## the Rerun viewer on a recording and its blueprint (RRD=path; WEB=1, or no $$DISPLAY: web viewer on 127.0.0.1:PORT)
-	@test -n "$(RRD)" || { echo "no recording: run 'make replicate' first or pass RRD=path.rrd"; exit 1; }
-	$(PY) -m replication.outputs.viewer $(if $(WEB),--web) --port $(PORT) $(RRD)
+view: $(STAMP)  ## the Rerun viewer on a recording and its blueprint (RRD=path, default the first under $$REPLICATION_RESULTS or results/; WEB=1, or no $$DISPLAY: web viewer on 127.0.0.1:PORT)
+	$(PY) -m replication.outputs.viewer $(if $(WEB),--web) --port $(PORT) $(if $(RRD),"$(RRD)")
 
-# Optional (not part of test): the web viewer in headless Chromium with software GL
-# (Debian's chromium, installed if missing), a screenshot, and a check it is not blank.
-CHECK_VIEWER_PNG ?= build/check-viewer.png
-check-viewer: $(STAMP)  ## optional: screenshot the web viewer on RRD in headless Chromium (build/check-viewer.png); fails if blank
-	@test -n "$(RRD)" || { echo "no recording: run 'make replicate' first or pass RRD=path.rrd"; exit 1; }
+# Optional (not part of test): every tab of each recording clicked in Rerun's web viewer in
+# headless Chromium with software GL (Debian's chromium, installed if missing); fails
+# unless every time-series view drew lines. A screenshot per tab in CHECK_VIEWER_DIR.
+CHECK_VIEWER_DIR ?= build/check-viewer
+check-viewer: $(STAMP)  ## optional: every tab of RRD (default: every recording) clicked in headless Chromium; fails unless each plot drew lines (screenshots in build/check-viewer/)
 	@command -v chromium >/dev/null 2>&1 || { \
 		echo "installing Debian's chromium"; \
 		SUDO=$$( [ "$$(id -u)" = 0 ] || echo sudo ); \
 		$$SUDO apt-get update -qq && \
 		DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -qq chromium; }
-	$(PY) tools/check_viewer.py $(RRD) --out $(CHECK_VIEWER_PNG)
+	$(PY) tools/check_viewer.py $(if $(RRD),"$(RRD)") --out-dir "$(CHECK_VIEWER_DIR)"

@@ -86,11 +86,12 @@ figures.show(fig, f"{setting.stem}_cap{written_maximum_iterations}", summary, pe
 measures.run_summary(capped)
 
 # %% [markdown]
-# ## Rerun recording: greedy rollouts of the trained tables, and the learning curves
+# ## Rerun recordings: greedy rollouts of the trained tables; the learning curves apart
 
 # %%
 recorded = [s for s in specs if s.seed in seeds[:recorded_count]]
 with recording.Recording(paths.recordings() / "02_qlearning.rrd") as rec:
     greedy = recording.greedy_rollouts(rec, recorded)
+with recording.Recording(paths.recordings() / "02_qlearning_learning_curves.rrd") as rec:
     rec.learning_curves(table)
 greedy.groupby(["policy", "seed"])["reward"].sum().rename("iterations held")

@@ -101,12 +101,13 @@ for name, s in runs.items():
         figures.show(fig, s.stem + suffix, summary, per_seed)
 
 # %% [markdown]
-# ## Rerun recording: greedy rollouts with their Q values, and the learning curves
+# ## Rerun recordings: greedy rollouts with their Q values; the learning curves apart
 
 # %%
 recorded = [s for name in runs for s in specs[name] if s.seed in seeds[:recorded_count]]
 with recording.Recording(paths.recordings() / "03_dqn.rrd") as rec:
     greedy = recording.greedy_rollouts(rec, recorded)
+with recording.Recording(paths.recordings() / "03_dqn_learning_curves.rrd") as rec:
     for table in tables.values():
         rec.learning_curves(table)
 greedy.groupby(["policy", "seed"])["reward"].sum().rename("iterations held")

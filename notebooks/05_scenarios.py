@@ -84,7 +84,7 @@ for stem, variants in groups.items():
         figures.show(fig, stem + suffix, curves, per_seed)
 
 # %% [markdown]
-# ## Rerun recording: a greedy rollout of each learner under each variant, and the learning curves
+# ## Rerun recordings: a greedy rollout of each learner under each variant; the learning curves apart
 #
 # One tab per learner, in it one tab per variant (the runs are the cached ones above).
 
@@ -100,5 +100,6 @@ with recording.Recording(paths.recordings() / "05_scenarios.rrd") as rec:
     greedy = recording.greedy_rollouts(
         rec, [spec for spec, _ in recorded], names=[name for _, name in recorded]
     )
+with recording.Recording(paths.recordings() / "05_scenarios_learning_curves.rrd") as rec:
     logged = rec.learning_curves(table, group=("learner", "variant"))
 greedy.groupby("policy", sort=False)["reward"].sum().rename("iterations held")

@@ -50,6 +50,8 @@ OUTPUTS = {
         "data/02_qlearning_capped_episodes.parquet",
         "recordings/02_qlearning.rrd",
         "recordings/02_qlearning.rbl",  # its blueprint
+        "recordings/02_qlearning_learning_curves.rrd",
+        "recordings/02_qlearning_learning_curves.rbl",
     ],
     "03_dqn": [
         *_fig("fig5_dqn_architecture"),
@@ -59,6 +61,8 @@ OUTPUTS = {
         "data/03_dqn_run1_episodes.parquet",
         "recordings/03_dqn.rrd",
         "recordings/03_dqn.rbl",  # its blueprint
+        "recordings/03_dqn_learning_curves.rrd",
+        "recordings/03_dqn_learning_curves.rbl",
     ],
     "04_controllers": [
         *_fig("fig8_controllers", seeds=True),
@@ -80,6 +84,8 @@ OUTPUTS = {
         "data/05_scenarios_summary.csv",
         "recordings/05_scenarios.rrd",
         "recordings/05_scenarios.rbl",  # its blueprint
+        "recordings/05_scenarios_learning_curves.rrd",
+        "recordings/05_scenarios_learning_curves.rbl",
     ],
     "06_authors_world": [
         *_fig("fig_authors_prefill"),

@@ -1,16 +1,24 @@
-"""``make check-viewer``: Rerun's web viewer on a recording, screenshotted in headless Chromium.
+"""``make check-viewer``: every tab of each recording clicked in Rerun's web viewer, and a
+check that every time-series view drew lines.
 
-The real-browser check of the recordings and their blueprints: serves the recording with
-:class:`replication.outputs.viewer.WebViewer`, opens the page in Debian's ``chromium`` (headless,
-software GL: ``--use-angle=swiftshader --enable-unsafe-swiftshader``), drives it over the
-Chrome DevTools protocol (``--remote-debugging-port``), and saves a screenshot once the
-viewer has drawn and the picture has settled. It fails when the canvas is blank: the
-screenshot's pixel standard deviation below ``--min-std``, or its share of distinct
-colours too small, as the page is before the viewer draws.
+For each recording (those named, else every ``recordings/*.rrd`` of the results tree):
 
-    python tools/check_viewer.py results/recordings/04_controllers.rrd --out build/viewer.png
+1. its blueprint (``<name>.rbl``) is read back (:func:`replication.outputs.blueprint.read`):
+   the tabs, depth first, and the views of each, with the shares that place them;
+2. Rerun's web viewer serves it (:class:`replication.outputs.viewer.WebViewer`), loaded in
+   Debian's ``chromium`` (headless, software GL: ``--use-angle=swiftshader``) and driven over
+   the Chrome DevTools protocol;
+3. each tab is found in its tab bar (the title's pixel columns), clicked, and screenshotted
+   once the picture has settled: ``<out-dir>/<recording>/<NN>_<tab>.png``;
+4. in each time-series view of the tab, placed as the viewer places it (:func:`layout`),
+   the plot area's share of pixel columns that hold a coloured pixel is measured. A drawn
+   line spans the plot; an empty plot has none (its grid, axes and text are grey, and
+   without data it has no legend). Below ``--min-lines`` the view is blank.
 
-Prints the screenshot's path, its statistics, and the viewer's console warnings and errors.
+Exits 1 if any time-series view is blank, a tab is not found in its bar, or a recording
+has no blueprint. Software GL is slow: a recording takes minutes.
+
+    python tools/check_viewer.py results/recordings/02_qlearning.rrd --out-dir build/check-viewer
 """
 
 from __future__ import annotations
@@ -19,20 +27,22 @@ import argparse
 import base64
 import io
 import json
+import re
 import shutil
 import subprocess
 import sys
 import tempfile
 import time
 import urllib.request
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 from PIL import Image
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-from replication import lifetime  # noqa: E402
-from replication.outputs import viewer  # noqa: E402
+from replication import lifetime, paths  # noqa: E402
+from replication.outputs import blueprint, viewer  # noqa: E402
 
 CHROMIUM_FLAGS = (
     "--headless",
@@ -42,6 +52,8 @@ CHROMIUM_FLAGS = (
     "--no-first-run",
     "--no-default-browser-check",
     "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
     "--disable-extensions",
     "--mute-audio",
     # A headless page counts as hidden: without these it may stop drawing frames.
@@ -49,6 +61,13 @@ CHROMIUM_FLAGS = (
     "--disable-background-timer-throttling",
     "--disable-backgrounding-occluded-windows",
 )
+#: Rerun 0.41's web viewer at device scale 1, measured on its screenshots: a tab bar's
+#: height, a view's title bar, and the plot's axes inside a time-series view, px.
+TAB_BAR = 28
+VIEW_TITLE = 24
+PLOT_INSET = {"left": 40, "right": 4, "top": 2, "bottom": 20}
+#: Two tab titles are this many pixel columns apart at least (words of one title: fewer).
+TAB_GAP = 10
 
 
 def chromium() -> str:
@@ -59,18 +78,114 @@ def chromium() -> str:
     raise SystemExit("no chromium: apt-get install -y chromium (make check-viewer does)")
 
 
-def image_stats(png: bytes) -> dict[str, float]:
-    """Pixel statistics of a screenshot: grey-level standard deviation, distinct colours."""
-    img = np.asarray(Image.open(io.BytesIO(png)).convert("RGB"), dtype=np.float64)
-    grey = img.mean(axis=2)
-    colours = np.unique(img.reshape(-1, 3).astype(np.uint8), axis=0)
-    return {"std": float(grey.std()), "colours": float(len(colours))}
+def _image(png: bytes) -> np.ndarray:
+    return np.asarray(Image.open(io.BytesIO(png)).convert("RGB"), dtype=np.int16)
 
 
-def _difference(a: bytes, b: bytes) -> float:
-    """Mean absolute grey-level difference of two screenshots of one size."""
-    x, y = (np.asarray(Image.open(io.BytesIO(v)).convert("L"), dtype=np.float64) for v in (a, b))
-    return float(np.abs(x - y).mean()) if x.shape == y.shape else float("inf")
+def _difference(a: np.ndarray, b: np.ndarray) -> float:
+    """Mean absolute difference of two screenshots of one size."""
+    return float(np.abs(a - b).mean()) if a.shape == b.shape else float("inf")
+
+
+# --- where the viewer puts things -------------------------------------------------------------
+@dataclass(frozen=True)
+class Rect:
+    x0: int
+    y0: int
+    x1: int
+    y1: int
+
+    def inset(self, left=0, top=0, right=0, bottom=0) -> Rect:
+        return Rect(self.x0 + left, self.y0 + top, self.x1 - right, self.y1 - bottom)
+
+
+def viewport(img: np.ndarray) -> Rect:
+    """The area between the top bar and the (collapsed) time panel: between the first and
+    the last full-width grey separator row."""
+    rows = [
+        y
+        for y in range(img.shape[0])
+        if (img[y] == img[y, 0]).all(axis=1).mean() > 0.97 and 120 < img[y, 0].mean() < 250
+    ]
+    if len(rows) < 2:
+        raise RuntimeError("the viewer's top bar and time panel were not found")
+    return Rect(0, rows[0] + 1, img.shape[1], rows[-1])
+
+
+def _split(lo: int, hi: int, shares: list[float]) -> list[tuple[int, int]]:
+    """Consecutive spans of [lo, hi) in proportion to ``shares``, 1 px separators between."""
+    total = hi - lo - (len(shares) - 1)
+    edges, at = [], float(lo)
+    for s in shares:
+        size = total * s / sum(shares)
+        edges.append((round(at), round(at + size)))
+        at += size + 1
+    return edges
+
+
+def layout(node: blueprint.Node, rect: Rect) -> list[tuple[blueprint.Node, Rect]]:
+    """Every view under ``node`` with its rectangle, as the viewer lays out ``rect`` (tabs
+    show their first child, under a :data:`TAB_BAR`)."""
+    if node.is_view:
+        return [(node, rect)]
+    kids = node.children
+    if node.kind == "tabs":
+        return layout(kids[0], rect.inset(top=TAB_BAR)) if kids else []
+    shares = node.shares if len(node.shares) == len(kids) else [1.0] * len(kids)
+    out = []
+    if node.kind == "horizontal":
+        for kid, (a, b) in zip(kids, _split(rect.x0, rect.x1, shares), strict=True):
+            out += layout(kid, Rect(a, rect.y0, b, rect.y1))
+    elif node.kind == "vertical":
+        for kid, (a, b) in zip(kids, _split(rect.y0, rect.y1, shares), strict=True):
+            out += layout(kid, Rect(rect.x0, a, rect.x1, b))
+    else:  # grid
+        cols = node.grid_columns or int(np.ceil(np.sqrt(len(kids))))
+        rows = int(np.ceil(len(kids) / cols))
+        xs, ys = _split(rect.x0, rect.x1, [1.0] * cols), _split(rect.y0, rect.y1, [1.0] * rows)
+        for k, kid in enumerate(kids):
+            (a, b), (c, d) = xs[k % cols], ys[k // cols]
+            out += layout(kid, Rect(a, c, b, d))
+    return out
+
+
+def tab_titles(img: np.ndarray, bar: Rect) -> list[tuple[int, int]]:
+    """The pixel-column spans of the titles in a tab bar (ink differing from its background)."""
+    band = img[bar.y0 + 4 : bar.y1 - 4, bar.x0 : bar.x1]
+    background = np.median(band.reshape(-1, 3), axis=0)
+    ink = np.flatnonzero((np.abs(band - background).sum(axis=2) > 60).any(axis=0))
+    spans: list[list[int]] = []
+    for x in ink:
+        if spans and x - spans[-1][1] <= TAB_GAP:
+            spans[-1][1] = x
+        else:
+            spans.append([x, x])
+    return [(int(bar.x0 + a), int(bar.x0 + b)) for a, b in spans]
+
+
+def line_share(img: np.ndarray, view: Rect) -> float:
+    """The share of the plot area's pixel columns that hold a coloured (drawn) pixel."""
+    plot = view.inset(top=VIEW_TITLE).inset(**PLOT_INSET)
+    if plot.x1 <= plot.x0 or plot.y1 <= plot.y0:
+        return 0.0
+    area = img[plot.y0 : plot.y1, plot.x0 : plot.x1]
+    coloured = (area.max(axis=2) - area.min(axis=2)) > 60
+    return float(coloured.any(axis=0).mean())
+
+
+# --- the browser ------------------------------------------------------------------------------
+_CLICK_JS = """
+((x, y, px, py) => {
+  const at = (kind, cx, cy, buttons) => {
+    const target = document.elementFromPoint(cx, cy) || document.body;
+    const init = {clientX: cx, clientY: cy, bubbles: true, cancelable: true, button: 0,
+                  buttons: buttons, pointerId: 1, pointerType: "mouse", isPrimary: true};
+    target.dispatchEvent(new PointerEvent("pointer" + kind, init));
+    target.dispatchEvent(new MouseEvent("mouse" + kind, init));
+  };
+  at("move", x, y, 0); at("down", x, y, 1); at("up", x, y, 0); at("move", px, py, 0);
+})(%d, %d, %d, %d)
+"""
 
 
 class DevTools:
@@ -79,9 +194,8 @@ class DevTools:
     def __init__(self, ws_url: str):
         import websocket  # websocket-client
 
-        self.ws = websocket.create_connection(ws_url, timeout=120, suppress_origin=True)
+        self.ws = websocket.create_connection(ws_url, timeout=300, suppress_origin=True)
         self.next_id = 0
-        self.events: list[dict] = []
 
     def call(self, method: str, **params):
         self.next_id += 1
@@ -89,64 +203,52 @@ class DevTools:
         self.ws.send(json.dumps({"id": my_id, "method": method, "params": params}))
         while True:
             msg = json.loads(self.ws.recv())
-            if len(self.events) < 10_000:
-                self.events.append(msg)
             if msg.get("id") == my_id:
                 if "error" in msg:
                     raise RuntimeError(f"{method}: {msg['error']}")
                 return msg.get("result", {})
 
-    def close(self) -> None:
-        self.ws.close()
+    def screenshot(self) -> np.ndarray:
+        return _image(base64.b64decode(self.call("Page.captureScreenshot", format="png")["data"]))
+
+    def click(self, x: int, y: int, park: tuple[int, int]) -> None:
+        """A left click at (x, y), then the pointer parked at ``park`` (no hover left).
+
+        The events are dispatched by the page itself in one task, so the viewer sees the
+        press and the release in one frame: with software GL a frame can take longer than
+        egui's longest click (0.8 s), and a press and a release a frame apart are no click.
+        """
+        self.call("Runtime.evaluate", expression=_CLICK_JS % (x, y, park[0], park[1]))
+
+    def settled(self, timeout: float, every: float = 3.0) -> np.ndarray:
+        """A screenshot once two taken ``every`` s apart agree (or at ``timeout``)."""
+        deadline = time.monotonic() + timeout
+        previous = None
+        while True:
+            time.sleep(every)
+            img = self.screenshot()
+            drawn = img.std() > 12  # the page before the viewer draws is plain
+            if drawn and previous is not None and _difference(previous, img) < 0.3:
+                return img
+            previous = img if drawn else None
+            if time.monotonic() > deadline:
+                return img
 
 
-def _page_websocket(port: int, timeout: float = 60.0) -> str:
-    deadline = time.monotonic() + timeout
-    while True:
-        try:
-            with urllib.request.urlopen(f"http://127.0.0.1:{port}/json/list", timeout=5) as r:
-                pages = [t for t in json.load(r) if t.get("type") == "page"]
-            if pages:
-                return pages[0]["webSocketDebuggerUrl"]
-        except OSError:
-            pass
-        if time.monotonic() > deadline:
-            raise RuntimeError("chromium's DevTools endpoint did not come up")
-        time.sleep(0.5)
+class Browser:
+    """Headless chromium with a DevTools port (a context manager yielding a :class:`DevTools`)."""
 
+    def __init__(self, width: int, height: int):
+        self.size = (width, height)
 
-def _devtools_port(profile: Path, proc: subprocess.Popen, timeout: float = 60.0) -> int:
-    marker = profile / "DevToolsActivePort"
-    deadline = time.monotonic() + timeout
-    while not marker.is_file() or not marker.read_text().strip():
-        if proc.poll() is not None:
-            raise RuntimeError(f"chromium exited with {proc.returncode}")
-        if time.monotonic() > deadline:
-            raise RuntimeError("chromium did not report its DevTools port")
-        time.sleep(0.2)
-    return int(marker.read_text().split()[0])
-
-
-def screenshot(
-    url: str,
-    out: Path,
-    size: tuple[int, int] = (1600, 1000),
-    settle: float = 8.0,
-    timeout: float = 240.0,
-    min_std: float = 12.0,
-) -> tuple[dict[str, float], list[str]]:
-    """Loads ``url`` in headless Chromium and writes a screenshot to ``out`` once the page
-    is not blank and two screenshots ``settle`` s apart agree (or at ``timeout``).
-
-    Returns the screenshot's :func:`image_stats` and the page's console warnings/errors.
-    """
-    with tempfile.TemporaryDirectory(prefix="check-viewer-") as profile:
-        proc = subprocess.Popen(
+    def __enter__(self) -> DevTools:
+        self.profile = tempfile.TemporaryDirectory(prefix="check-viewer-")
+        self.proc = subprocess.Popen(
             [
                 chromium(),
                 *CHROMIUM_FLAGS,
-                f"--user-data-dir={profile}",
-                f"--window-size={size[0]},{size[1]}",
+                f"--user-data-dir={self.profile.name}",
+                f"--window-size={self.size[0]},{self.size[1]}",
                 "--remote-debugging-port=0",
                 "about:blank",
             ],
@@ -155,103 +257,157 @@ def screenshot(
             stderr=subprocess.DEVNULL,
             preexec_fn=lifetime.set_parent_death_signal,
         )
+        marker = Path(self.profile.name) / "DevToolsActivePort"
+        deadline = time.monotonic() + 60
+        while not (marker.is_file() and marker.read_text().strip()):
+            if self.proc.poll() is not None or time.monotonic() > deadline:
+                self.__exit__()
+                raise RuntimeError("chromium did not report its DevTools port")
+            time.sleep(0.2)
+        port = int(marker.read_text().split()[0])
+        with urllib.request.urlopen(f"http://127.0.0.1:{port}/json/list", timeout=10) as r:
+            page = next(t for t in json.load(r) if t.get("type") == "page")
+        self.devtools = DevTools(page["webSocketDebuggerUrl"])
+        w, h = self.size
+        self.devtools.call(
+            "Emulation.setDeviceMetricsOverride",
+            width=w,
+            height=h,
+            deviceScaleFactor=1,
+            mobile=False,
+        )
+        return self.devtools
+
+    def __exit__(self, *exc) -> None:
+        self.proc.terminate()
         try:
-            port = _devtools_port(Path(profile), proc)
-            dt = DevTools(_page_websocket(port))
-            dt.call("Runtime.enable")
-            dt.call("Log.enable")
-            dt.call(
-                "Emulation.setDeviceMetricsOverride",
-                width=size[0],
-                height=size[1],
-                deviceScaleFactor=1,
-                mobile=False,
+            self.proc.wait(20)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            self.proc.wait()
+        self.profile.cleanup()
+
+
+# --- the check --------------------------------------------------------------------------------
+@dataclass
+class Result:
+    """One time-series view of one tab: its share of plot columns with a drawn line."""
+
+    tab: str
+    view: str
+    lines: float
+    blank: bool
+
+
+def _slug(text: str) -> str:
+    return re.sub(r"[^A-Za-z0-9._-]+", "_", text).strip("_")[:80] or "tab"
+
+
+class Checker:
+    """Clicks through one recording's tabs in a loaded page and measures each view."""
+
+    def __init__(self, dt: DevTools, out: Path, min_lines: float, timeout: float):
+        self.dt, self.out, self.min_lines, self.timeout = dt, out, min_lines, timeout
+        self.results: list[Result] = []
+        self.problems: list[str] = []
+        self.shots = 0
+        self.park = (2, 2)
+
+    def tabs(self, node: blueprint.Node, rect: Rect, trail: list[str]) -> None:
+        """Clicks each tab of a tabs container shown in ``rect`` and checks what it shows."""
+        bar = Rect(rect.x0, rect.y0, rect.x1, rect.y0 + TAB_BAR)
+        titles = tab_titles(self.dt.screenshot(), bar)
+        names = [k.name or k.kind for k in node.children]
+        if len(titles) < len(names):
+            where = " › ".join(trail) or "the root"
+            self.problems.append(
+                f"tab bar of {where}: {len(titles)} titles found for {len(names)} tabs "
+                f"({', '.join(names)}); do they overflow the window (--width)?"
             )
-            dt.call("Page.bringToFront")
-            dt.call("Page.navigate", url=url)
-            start = time.monotonic()
-            previous = None
-            png = b""
-            while True:
-                time.sleep(settle)
-                png = base64.b64decode(dt.call("Page.captureScreenshot", format="png")["data"])
-                std = image_stats(png)["std"]
-                drawn = std >= min_std
-                diff = _difference(previous, png) if previous is not None else float("nan")
-                print(
-                    f"  {time.monotonic() - start:5.0f} s: pixel std {std:.1f}, change {diff:.2f}",
-                    file=sys.stderr,
-                    flush=True,
-                )
-                if drawn and previous is not None and diff < 0.5:
-                    break
-                previous = png if drawn else None
-                if time.monotonic() - start > timeout:
-                    break
-            messages = _console(dt.events)
-            dt.close()
-        finally:
-            proc.terminate()
-            try:
-                proc.wait(20)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait()
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_bytes(png)
-    return image_stats(png), messages
+            return
+        for kid, name, (a, b) in zip(node.children, names, titles, strict=False):
+            self.dt.click((a + b) // 2, (bar.y0 + bar.y1) // 2, self.park)
+            inner = rect.inset(top=TAB_BAR)
+            if kid.kind == "tabs":
+                self.dt.settled(self.timeout)
+                self.tabs(kid, inner, [*trail, name])
+            else:
+                self.measure(kid, inner, [*trail, name])
+
+    def measure(self, node: blueprint.Node, rect: Rect, trail: list[str]) -> None:
+        """Screenshots the settled page and measures every time-series view under ``node``."""
+        img = self.dt.settled(self.timeout)
+        self.shots += 1
+        name = " › ".join(trail) or node.name or "layout"
+        path = self.out / f"{self.shots:02d}_{_slug(name)}.png"
+        Image.fromarray(img.astype(np.uint8)).save(path)
+        series = [(v, r) for v, r in layout(node, rect) if v.kind == "TimeSeries"]
+        for view, r in series:
+            share = line_share(img, r)
+            self.results.append(Result(name, view.name, share, share < self.min_lines))
+        print(f"  {path.name}: {len(series)} time-series views", flush=True)
 
 
-def _console(events: list[dict]) -> list[str]:
-    """The page's console warnings and errors, first lines only, each once (with a count)."""
-    out = []
-    for e in events:
-        if e.get("method") == "Runtime.consoleAPICalled":
-            p = e["params"]
-            if p.get("type") in ("warning", "error"):
-                text = " ".join(str(a.get("value", a.get("description", ""))) for a in p["args"])
-                out.append(f"{p['type']}: {text}")
-        elif e.get("method") == "Log.entryAdded":
-            entry = e["params"]["entry"]
-            if entry.get("level") in ("warning", "error"):
-                out.append(f"{entry['level']}: {entry.get('text', '')}")
-    counts: dict[str, int] = {}
-    for m in out:
-        first = m.strip().splitlines()[0] if m.strip() else m
-        counts[first] = counts.get(first, 0) + 1
-    return [m if n == 1 else f"{m}  (x{n})" for m, n in counts.items()]
+def check(rrd: Path, out_dir: Path, args) -> tuple[list[Result], list[str]]:
+    """Loads ``rrd`` in the web viewer and checks every tab of its blueprint."""
+    rbl = rrd.with_suffix(".rbl")
+    if not rbl.is_file():
+        return [], [f"{rrd.name}: no blueprint {rbl.name} beside it"]
+    root, _timeline = blueprint.read(rbl)
+    out = out_dir / rrd.stem
+    shutil.rmtree(out, ignore_errors=True)
+    out.mkdir(parents=True)
+    with viewer.WebViewer(rrd, port=0) as v, Browser(args.width, args.height) as dt:
+        print(f"{rrd.name}: {v.url}", flush=True)
+        dt.call("Page.navigate", url=v.url + "&persist=0")
+        img = dt.settled(args.timeout, every=5)
+        c = Checker(dt, out, args.min_lines, args.tab_timeout)
+        c.park = (2, img.shape[0] - 2)
+        try:
+            rect = viewport(img)
+        except RuntimeError as err:
+            Image.fromarray(img.astype(np.uint8)).save(out / "page.png")
+            return [], [f"{rrd.name}: {err} (see {out / 'page.png'})"]
+        if root.kind == "tabs":
+            c.tabs(root, rect, [])
+        else:
+            c.measure(root, rect, [])
+    json.dump([r.__dict__ for r in c.results], (out / "views.json").open("w"), indent=1)
+    return c.results, c.problems
 
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("rrd", nargs="?", help="the recording (default: the first in results)")
-    p.add_argument("--out", default="build/check-viewer.png", help="the screenshot (PNG)")
+    p.add_argument("rrd", nargs="*", help="recordings (default: every one in the results tree)")
+    p.add_argument("--out-dir", default="build/check-viewer", help="screenshots go here")
     p.add_argument("--width", type=int, default=1600)
     p.add_argument("--height", type=int, default=1000)
-    p.add_argument("--min-std", type=float, default=12.0, help="blank below this pixel std")
-    p.add_argument("--min-colours", type=int, default=64, help="blank below this many colours")
-    p.add_argument("--timeout", type=float, default=240.0, help="seconds to wait for a picture")
+    p.add_argument(
+        "--min-lines", type=float, default=0.3, help="blank below this share of plot columns"
+    )
+    p.add_argument("--timeout", type=float, default=900.0, help="seconds to load a recording")
+    p.add_argument("--tab-timeout", type=float, default=240.0, help="seconds to draw a tab")
     args = p.parse_args(argv)
-    rrd = Path(args.rrd) if args.rrd else viewer.default_recording()
-    if rrd is None:
+    rrds = [Path(r) for r in args.rrd] or sorted(paths.recordings(create=False).glob("*.rrd"))
+    if not rrds:
         raise SystemExit("no recording: run 'make replicate' first or pass RRD=path.rrd")
-    out = Path(args.out)
-    with viewer.WebViewer(rrd, port=0) as v:
-        print(f"viewer: {v.url}")
-        stats, messages = screenshot(
-            v.url, out, (args.width, args.height), timeout=args.timeout, min_std=args.min_std
-        )
-    print(f"screenshot: {out}  (pixel std {stats['std']:.1f}, {stats['colours']:.0f} colours)")
-    for m in messages:
-        print(f"  console {m}")
-    if stats["std"] < args.min_std or stats["colours"] < args.min_colours:
-        print(
-            f"BLANK: pixel std {stats['std']:.1f} < {args.min_std} or "
-            f"{stats['colours']:.0f} colours < {args.min_colours}"
-        )
-        return 1
-    print("not blank")
-    return 0
+    problems, results = [], []
+    for rrd in rrds:
+        if not rrd.is_file():
+            problems.append(f"no recording at {rrd}")
+            continue
+        got, trouble = check(rrd, Path(args.out_dir), args)
+        results += [(rrd.name, r) for r in got]
+        problems += trouble
+    for name, r in results:
+        verdict = "BLANK" if r.blank else "lines"
+        print(f"{verdict:5}  {r.lines:4.2f}  {name} › {r.tab} › {r.view}")
+    problems += [f"{n} › {r.tab} › {r.view}: no lines drawn" for n, r in results if r.blank]
+    for m in problems:
+        print(f"FAIL: {m}")
+    counted = f"{len(results)} time-series views in {len(rrds)} recordings"
+    print(f"{'FAILED' if problems else 'passed'}: {counted}; screenshots in {args.out_dir}/")
+    return 1 if problems else 0
 
 
 if __name__ == "__main__":

@@ -2,6 +2,8 @@
 
 ``python -m replication.outputs.lab [jupyter lab options]`` (what ``make lab`` runs)
 
+* run as root (as in a container), adds ``--allow-root`` (JupyterLab refuses root
+  without it) and says so on stderr; never silently;
 * writes the venv's JupyterLab ``overrides.json`` (the jupytext ``.py`` notebooks open as
   notebooks) only when its content differs, so an unchanged file keeps its mtime;
 * starts ``jupyter lab`` with :data:`SERVER_OPTIONS`:
@@ -9,9 +11,8 @@
   - ``ServerApp.kernel_websocket_connection_class``: :class:`KernelWebsocketConnection`.
     jupyter_server's kernel websocket handler awaits the kernel's ``kernel_info`` reply
     before it completes the websocket handshake; a browser that closes the socket in that
-    window (the first page load's 500 of issue 10 came from one, while the new kernel
-    started) makes the handler's ``on_close`` drop its connection, and the handshake that follows
-    reads the dropped connection's ``kernel_ws_protocol``: ``AttributeError: 'NoneType'
+    window (as a first page load can, while the new kernel starts) makes the handler's
+    ``on_close`` drop its connection, and the handshake that follows reads the dropped connection's ``kernel_ws_protocol``: ``AttributeError: 'NoneType'
     object has no attribute 'kernel_ws_protocol'``, a logged 500 (jupyter_server issue
     1265, unfixed in the locked 2.21.2). The class ends such a request quietly instead.
   - ``MappingKernelManager.transport_encryption=auto``: the kernel manager provisions
@@ -39,7 +40,8 @@ LAB_OVERRIDES = {
 }
 #: The server options ``make lab`` (and the tests' server) pass to ``jupyter lab``.
 SERVER_OPTIONS = (
-    "--ServerApp.kernel_websocket_connection_class=replication.outputs.lab.KernelWebsocketConnection",
+    "--ServerApp.kernel_websocket_connection_class="
+    "replication.outputs.lab.KernelWebsocketConnection",
     "--MappingKernelManager.transport_encryption=auto",
 )
 
@@ -91,9 +93,23 @@ def lab_command(*options: str) -> list[str]:
     return [jupyter, "lab", *SERVER_OPTIONS, *options]
 
 
+def root_options(options: list[str], euid: int | None = None) -> list[str]:
+    """``options`` plus ``--allow-root`` when running as root (``euid`` 0), with a line on
+    stderr saying so; unchanged otherwise, or when the option is there already."""
+    euid = os.geteuid() if euid is None else euid
+    if euid != 0 or "--allow-root" in options:
+        return list(options)
+    print(
+        "running as root: passing --allow-root to jupyter lab (it refuses root without it); "
+        "run as another user to avoid it",
+        file=sys.stderr,
+    )
+    return [*options, "--allow-root"]
+
+
 def main(argv: list[str] | None = None) -> None:
     """Writes the overrides if needed, then replaces this process by ``jupyter lab``."""
-    options = sys.argv[1:] if argv is None else argv
+    options = root_options(sys.argv[1:] if argv is None else list(argv))
     if write_overrides():
         print(f"wrote {overrides_path()}")
     command = lab_command(*options)

@@ -5,8 +5,11 @@ viewer on the recording and its blueprint (``<name>.rbl`` beside ``<name>.rrd``)
 ``--web`` (``make view WEB=1``), or when there is no ``$DISPLAY``, it serves instead:
 
 * the recording and its blueprint over plain HTTP, from a small file server that serves
-  those two files and nothing else (:class:`FileServer`, on ``127.0.0.1``, CORS open so the
-  viewer page may fetch them);
+  those two files and nothing else (:class:`FileServer`, on ``127.0.0.1``): at most
+  :data:`MAX_CONNECTIONS` connections at once on :data:`THREADS` threads (one more is
+  answered 503 at once; an idle connection is closed after :data:`IDLE_TIMEOUT` s), and
+  cross-origin reads allowed only to the viewer page's own origin (a request from any
+  other page's origin is refused with 403);
 * Rerun's web viewer (``rerun --serve-web --bind 127.0.0.1``), told to load both URLs;
 
 and prints the page's URL (:attr:`WebViewer.url`). Forward the two ports over ssh to look
@@ -17,12 +20,14 @@ so stopping it (Ctrl-C) leaves nothing running.
 from __future__ import annotations
 
 import argparse
+import concurrent.futures
 import http.server
 import importlib.util
 import os
 import re
 import shutil
 import signal
+import socket
 import subprocess
 import sys
 import threading
@@ -38,6 +43,11 @@ HOST = "127.0.0.1"
 WEB_PORT = 9090
 #: How long to wait for ``rerun`` to report its web server, s.
 START_TIMEOUT = 60.0
+#: The file server's worker threads, and the connections it holds at once (the rest: 503).
+THREADS = 4
+MAX_CONNECTIONS = 16
+#: The file server closes a connection idle for this long, s.
+IDLE_TIMEOUT = 30.0
 _HOSTING = re.compile(r"Hosting a web-viewer at (http://[^\s]+)")
 
 
@@ -68,6 +78,7 @@ def default_recording() -> Path | None:
 
 class _Handler(http.server.BaseHTTPRequestHandler):
     server: FileServer
+    timeout = IDLE_TIMEOUT  # socket timeout of each connection (StreamRequestHandler)
 
     def do_GET(self) -> None:  # noqa: N802 - the stdlib's name
         self._send(body=True)
@@ -76,16 +87,31 @@ class _Handler(http.server.BaseHTTPRequestHandler):
         self._send(body=False)
 
     def do_OPTIONS(self) -> None:  # noqa: N802 - a CORS preflight
+        if self._origin_refused():
+            return
         self.send_response(204)
         self._cors()
         self.end_headers()
 
+    def _origin_refused(self) -> bool:
+        """Answers 403 to a request from a page of another origin than the viewer's."""
+        origin = self.headers.get("Origin")
+        if origin is None or origin in self.server.allowed_origins:
+            return False
+        self.send_error(403, "origin not allowed")
+        return True
+
     def _cors(self) -> None:
-        self.send_header("Access-Control-Allow-Origin", "*")
-        self.send_header("Access-Control-Allow-Methods", "GET, HEAD, OPTIONS")
-        self.send_header("Access-Control-Allow-Headers", "*")
+        origin = self.headers.get("Origin")
+        if origin is not None and origin in self.server.allowed_origins:
+            self.send_header("Access-Control-Allow-Origin", origin)
+            self.send_header("Access-Control-Allow-Methods", "GET, HEAD, OPTIONS")
+            self.send_header("Access-Control-Allow-Headers", "Range")
+        self.send_header("Vary", "Origin")
 
     def _send(self, body: bool) -> None:
+        if self._origin_refused():
+            return
         name = urllib.parse.unquote(urllib.parse.urlsplit(self.path).path.lstrip("/"))
         path = self.server.files.get(name)
         if path is None or not path.is_file():
@@ -105,25 +131,89 @@ class _Handler(http.server.BaseHTTPRequestHandler):
         pass
 
 
-class FileServer(http.server.ThreadingHTTPServer):
-    """Serves exactly the given files, by name, at ``http://127.0.0.1:<port>/<name>``."""
+_BUSY = b"HTTP/1.0 503 Service Unavailable\r\nContent-Length: 0\r\nConnection: close\r\n\r\n"
 
-    daemon_threads = True
 
-    def __init__(self, files: list[Path], host: str = HOST, port: int = 0):
+class FileServer(http.server.HTTPServer):
+    """Serves exactly the given files, by name, at ``http://127.0.0.1:<port>/<name>``, on
+    a pool of :data:`THREADS` threads, holding at most ``max_connections`` connections.
+
+    :meth:`allow` names the viewer page's origin, the one whose pages may read the files
+    (as ``127.0.0.1`` or ``localhost``, its port); requests without an ``Origin`` header (not
+    from a web page) are served, requests from any other origin get 403.
+    """
+
+    def __init__(
+        self,
+        files: list[Path],
+        host: str = HOST,
+        port: int = 0,
+        max_connections: int = MAX_CONNECTIONS,
+        threads: int = THREADS,
+    ):
         super().__init__((host, port), _Handler)
         self.files = {p.name: Path(p) for p in files}
+        self.allowed_origins: frozenset[str] = frozenset()
+        self._slots = threading.BoundedSemaphore(max_connections)
+        self._open: set[socket.socket] = set()  # connections held, closed by stop()
+        self._lock = threading.Lock()
+        self._pool = concurrent.futures.ThreadPoolExecutor(threads, thread_name_prefix="rrd-files")
         self._thread = threading.Thread(target=self.serve_forever, name="rrd-files", daemon=True)
         self._thread.start()
+
+    def process_request(self, request, client_address) -> None:
+        """Hands the connection to the pool, or answers 503 when ``max_connections`` are held."""
+        if not self._slots.acquire(blocking=False):
+            try:
+                request.sendall(_BUSY)
+            except OSError:
+                pass
+            self.shutdown_request(request)
+            return
+        with self._lock:
+            self._open.add(request)
+        self._pool.submit(self._serve, request, client_address)
+
+    def _serve(self, request, client_address) -> None:
+        try:
+            self.finish_request(request, client_address)
+        except Exception:
+            self.handle_error(request, client_address)
+        finally:
+            with self._lock:
+                self._open.discard(request)
+            self.shutdown_request(request)
+            self._slots.release()
+
+    def handle_error(self, request, client_address) -> None:
+        pass  # a client that went away, or timed out: nothing to report
+
+    def allow(self, page_url: str) -> None:
+        """Lets pages served from ``page_url``'s origin read the files."""
+        parts = urllib.parse.urlsplit(page_url)
+        hosts = {
+            parts.hostname,
+            *(("127.0.0.1", "localhost") if parts.hostname in (HOST, "localhost") else ()),
+        }
+        self.allowed_origins = frozenset(f"{parts.scheme}://{h}:{parts.port}" for h in hosts)
 
     def url(self, path: Path) -> str:
         host, port = self.server_address[:2]
         return f"http://{host}:{port}/{urllib.parse.quote(path.name)}"
 
     def stop(self) -> None:
+        """Stops serving, ends the connections still held, and joins every thread."""
         self.shutdown()
         self.server_close()
         self._thread.join()
+        with self._lock:
+            held = list(self._open)
+        for request in held:
+            try:
+                request.shutdown(socket.SHUT_RDWR)
+            except OSError:
+                pass
+        self._pool.shutdown(wait=True, cancel_futures=True)
 
 
 class WebViewer:
@@ -188,6 +278,7 @@ class WebViewer:
             if self.process.poll() is not None or time.monotonic() > deadline:
                 self.stop()
                 raise RuntimeError("rerun did not start its web viewer:\n" + "\n".join(self._log))
+        self.files_server.allow(self.viewer_root)
         query = urllib.parse.urlencode([("url", u) for u in urls])
         self.url = f"{self.viewer_root}/?{query}"
         return self
@@ -225,13 +316,18 @@ def main(argv: list[str] | None = None) -> int:
         description="Open a recording in Rerun's viewer: native with a display, else (or "
         "with --web) the web viewer served on 127.0.0.1.",
     )
-    parser.add_argument("rrd", nargs="?", help="the recording (default: the first in results)")
+    parser.add_argument(
+        "rrd",
+        nargs="?",
+        help="the recording (default: the first in the results tree's recordings/)",
+    )
     parser.add_argument("--web", action="store_true", help="serve the web viewer")
     parser.add_argument("--port", type=int, default=WEB_PORT, help="the web viewer's port")
     args = parser.parse_args(argv)
     rrd = Path(args.rrd) if args.rrd else default_recording()
     if rrd is None:
-        parser.error("no recording: run 'make replicate' first or pass RRD=path.rrd")
+        where = paths.recordings(create=False)
+        parser.error(f"no recording in {where}: run 'make replicate' first or pass RRD=path.rrd")
     if not rrd.is_file():
         parser.error(f"no recording at {rrd}")
     if not (args.web or os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
