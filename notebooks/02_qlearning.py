@@ -45,7 +45,7 @@ written_maximum_iterations: int = 200  # the maximum the paper writes for Q-lear
 # %%
 from replication import figures, files, parameters, paths
 from replication.analysis import measures
-from replication.outputs import recording
+from replication.outputs import recording, video
 from replication.paper import experiments, settings
 from replication.runs import sweep
 
@@ -95,3 +95,9 @@ with recording.Recording(paths.recordings() / "02_qlearning.rrd") as rec:
 with recording.Recording(paths.recordings() / "02_qlearning_learning_curves.rrd") as rec:
     rec.learning_curves(table)
 greedy.groupby(["policy", "seed"])["reward"].sum().rename("iterations held")
+
+# %% [markdown]
+# ## A video of the greedy policy: the first α, the first seed (MuJoCo's renderer)
+
+# %%
+video.greedy_video(next(s for s in specs if s.seed == seeds[0]))

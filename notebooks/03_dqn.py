@@ -51,7 +51,7 @@ import pandas as pd
 
 from replication import agents, figures, files, parameters, paths
 from replication.analysis import measures
-from replication.outputs import recording
+from replication.outputs import recording, video
 from replication.paper import experiments, settings
 from replication.runs import sweep
 
@@ -111,3 +111,9 @@ with recording.Recording(paths.recordings() / "03_dqn_learning_curves.rrd") as r
     for table in tables.values():
         rec.learning_curves(table)
 greedy.groupby(["policy", "seed"])["reward"].sum().rename("iterations held")
+
+# %% [markdown]
+# ## A video of each network's greedy policy: its first α, the first seed (MuJoCo's renderer)
+
+# %%
+[video.greedy_video(next(s for s in specs[name] if s.seed == seeds[0])) for name in runs]

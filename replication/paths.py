@@ -11,6 +11,7 @@ test that sets it, sees its own tree::
       figures/             fig*.png, fig*.pdf and the data beside each (csv / parquet)
       data/                tidy tables the figures are drawn from (rollouts, summaries)
       recordings/*.rrd     Rerun recordings of rollouts and learning curves
+      videos/*.mp4         greedy rollouts rendered by MuJoCo
       notebooks/*.ipynb    executed copies of notebooks/*.py (outputs, never committed)
       REPORT.md            the replication report
 """
@@ -60,6 +61,11 @@ def data(create: bool = True) -> Path:
 def recordings(create: bool = True) -> Path:
     """Rerun ``.rrd`` recordings."""
     return _sub("recordings", create)
+
+
+def videos(create: bool = True) -> Path:
+    """Videos of greedy rollouts (MP4 or GIF)."""
+    return _sub("videos", create)
 
 
 def executed_notebooks(create: bool = True) -> Path:

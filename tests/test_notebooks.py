@@ -52,6 +52,7 @@ OUTPUTS = {
         "recordings/02_qlearning.rbl",  # its blueprint
         "recordings/02_qlearning_learning_curves.rrd",
         "recordings/02_qlearning_learning_curves.rbl",
+        "videos/qlearning_alpha_0.7_gazebo_seed0.mp4",  # the first alpha's greedy policy
     ],
     "03_dqn": [
         *_fig("fig5_dqn_architecture"),
@@ -63,6 +64,8 @@ OUTPUTS = {
         "recordings/03_dqn.rbl",  # its blueprint
         "recordings/03_dqn_learning_curves.rrd",
         "recordings/03_dqn_learning_curves.rbl",
+        "videos/dqn_20x20_gamma_0.999_alpha_0.65_gazebo_seed0.mp4",  # each network's
+        "videos/dqn_40x40_gamma_0.9_alpha_0.7_gazebo_seed0.mp4",
     ],
     "04_controllers": [
         *_fig("fig8_controllers", seeds=True),
