@@ -182,8 +182,8 @@ class FileServer(http.server.HTTPServer):
         finally:
             with self._lock:
                 self._open.discard(request)
+            self._slots.release()  # before the close: a client that saw it may come back
             self.shutdown_request(request)
-            self._slots.release()
 
     def handle_error(self, request, client_address) -> None:
         pass  # a client that went away, or timed out: nothing to report
