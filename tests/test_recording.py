@@ -411,3 +411,26 @@ def test_a_recording_that_cannot_be_committed_leaves_no_layout_behind(tmp_path, 
         with recording.Recording(tmp_path / "full.rrd") as rec:
             rec.rollout("PID", e, controllers.PID(), seed=0)
     assert not list(tmp_path.iterdir())  # no temporary, and no .rbl without its .rrd
+
+
+def _curve_tabs(n_scenarios: int) -> rrb.Container:
+    panels = [
+        blueprint.CurvePanel(f"{kind} α {a} · s{k}", kind, [f"learning/{kind}/{a}/s{k}/seed_0/r"])
+        for kind in ("Q-learning", "DQN 2×40 γ 0.9")
+        for k in range(n_scenarios)
+        for a in (0.7, 0.8)
+    ]
+    return blueprint.learning_curves(panels).root_container
+
+
+def test_many_learning_curves_go_in_a_tab_per_learner_then_per_scenario():
+    root = _curve_tabs(4)  # 16 views: a tab per learner, each one grid of 8
+    assert isinstance(root, rrb.Tabs) and [t.name for t in root.contents] == [
+        "Q-learning",
+        "DQN 2×40 γ 0.9",
+    ]
+    assert all(isinstance(t, rrb.Grid) and len(t.contents) == 8 for t in root.contents)
+    root = _curve_tabs(10)  # 20 views per learner: past SECTION_MAX, a tab per scenario
+    q = root.contents[0]
+    assert isinstance(q, rrb.Tabs) and [t.name for t in q.contents] == [f"s{k}" for k in range(10)]
+    assert all(len(g.contents) == 2 for g in q.contents)  # the two alphas of a scenario

@@ -13,7 +13,8 @@ lie on ``episode``, so a tab of either kind beside the other would stay empty.
   wheel speeds, and the Q values (a taller plot, so that its ten-line legend fits).
 * **Learning curves** (:func:`learning_curves`): a view per configuration, each seed's
   return (or its moving average) one line; more than :data:`GRID_MAX` configurations go in
-  a tab per section (e.g. per learner), each a grid.
+  a tab per section (per learner), each a grid, or past :data:`SECTION_MAX` views a tab
+  per scenario of grids.
 
 Every view lists the entity paths it shows. A query such as ``$origin/**/return_ma``
 matches nothing in Rerun 0.41 (``/**`` is allowed only at the end of a path).
@@ -39,6 +40,8 @@ ROLLOUT_TIMELINE = "sim_time"
 CURVE_TIMELINE = "episode"
 #: At most this many learning-curve views share one grid; more go in tabs per section.
 GRID_MAX = 6
+#: At most this many learning-curve views in one section's grid; more: a tab per scenario.
+SECTION_MAX = 15
 #: At most this many policies' tabs in one bar (about what a 1600 px window shows); a
 #: group with more gets a tab per base (:func:`_split_by_base`).
 TAB_MAX = 8
@@ -178,8 +181,21 @@ def _grid(views: list[rrb.TimeSeriesView], name: str) -> rrb.Grid:
     return rrb.Grid(*views, grid_columns=min(3, len(views)), name=name)
 
 
+def _section(name: str, panels: list[CurvePanel]) -> rrb.Container:
+    """A section's views in one grid, or, more than :data:`SECTION_MAX`, a tab of a grid
+    per what follows the configuration in their names (scenario, overrides, variant)."""
+    if len(panels) <= SECTION_MAX:
+        return _grid([_curve_view(c) for c in panels], name)
+    subs: dict[str, list[CurvePanel]] = {}
+    for c in panels:
+        subs.setdefault(c.label.partition(" · ")[2] or c.label, []).append(c)
+    return rrb.Tabs(
+        *(_grid([_curve_view(c) for c in cs], sub) for sub, cs in subs.items()), name=name
+    )
+
+
 def learning_curves(panels: Sequence[CurvePanel]) -> rrb.Blueprint:
-    """The layout of a recording of learning curves: one grid, or a tab of a grid per section."""
+    """The layout of a recording of learning curves: one grid, or a tab per section."""
     if not panels:
         return rrb.Blueprint(auto_layout=True, auto_views=True)
     if len(panels) <= GRID_MAX:
@@ -188,10 +204,7 @@ def learning_curves(panels: Sequence[CurvePanel]) -> rrb.Blueprint:
         sections: dict[str, list[CurvePanel]] = {}
         for c in panels:
             sections.setdefault(c.section, []).append(c)
-        root = rrb.Tabs(
-            *(_grid([_curve_view(c) for c in cs], name) for name, cs in sections.items()),
-            active_tab=0,
-        )
+        root = rrb.Tabs(*(_section(name, cs) for name, cs in sections.items()), active_tab=0)
     return _blueprint(root, CURVE_TIMELINE)
 
 
