@@ -8,10 +8,11 @@
 
 Frames come from the MJCF's ``tracking`` camera (a side view that follows the robot) through
 ``mujoco.Renderer`` (headless with ``MUJOCO_GL=egl``), one every :data:`SPEED` / :data:`FPS`
-seconds of simulated time (slow motion: a 2000-iteration episode of about 3 s plays in about
-12 s), each captioned with the policy, the iteration and the true pitch. The file is written
-under a temporary name and renamed when complete (:mod:`replication.files`). Recording
-frames only reads the simulation: the rollout's table is the unrecorded one's.
+seconds of simulated time (slow motion: a 2000-iteration episode of ``gazebo``, about 3.5 s
+simulated, plays in about 14 s), each captioned with the policy, the iteration and the
+true pitch. The file is written under a temporary name and renamed when complete
+(:mod:`replication.files`). Rendering only reads the simulation: the rollout's table is
+the unrecorded one's.
 """
 
 from __future__ import annotations
