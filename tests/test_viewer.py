@@ -40,6 +40,12 @@ def rrd(tmp_path_factory):
     return path
 
 
+def _interruptible() -> None:
+    """In the child: Ctrl-C as at a terminal, even when the tests run as a background job
+    (whose shell starts every child with SIGINT ignored)."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _get(url: str, origin: str | None = None, method: str = "GET") -> tuple[int, bytes, dict]:
     headers = {"Origin": origin} if origin else {}
     req = urllib.request.Request(url, headers=headers, method=method)
@@ -78,6 +84,7 @@ def test_make_view_web_serves_the_page_and_the_recording_then_stops(rrd):
         stderr=subprocess.STDOUT,
         text=True,
         env={**os.environ, "DISPLAY": ""},
+        preexec_fn=_interruptible,
     )
     try:
         lines = []
@@ -225,6 +232,7 @@ def _make_view(env: dict, *args: str) -> tuple[str, list[str]]:
          "PORT=0", *args],
         cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
         env={**os.environ, "DISPLAY": "", **env}, start_new_session=True,
+        preexec_fn=_interruptible,
     )  # fmt: skip
     lines = []
     try:
