@@ -169,7 +169,7 @@ def line_share(img: np.ndarray, view: Rect) -> float:
     if plot.x1 <= plot.x0 or plot.y1 <= plot.y0:
         return 0.0
     area = img[plot.y0 : plot.y1, plot.x0 : plot.x1]
-    coloured = (area.max(axis=2) - area.min(axis=2)) > 60
+    coloured = (area.max(axis=2) - area.min(axis=2)) >= 30  # grid, axes and text are grey
     return float(coloured.any(axis=0).mean())
 
 
