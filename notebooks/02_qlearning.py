@@ -43,9 +43,9 @@ recorded_count: int = 2  # seeds per alpha whose greedy rollout goes into the Re
 written_maximum_iterations: int = 200  # the maximum the paper writes for Q-learning (tex line 74)
 
 # %%
-from replication import files, parameters, paths, recording
+from replication import files, parameters, paths
 from replication.analysis import measures
-from replication.outputs import figures
+from replication.outputs import figures, recording, video
 from replication.paper import experiments, settings
 from replication.runs import sweep
 
@@ -97,11 +97,18 @@ figures.show(fig, f"{setting.stem}_cap{written_maximum_iterations}", summary, pe
 measures.run_summary(capped)
 
 # %% [markdown]
-# ## Rerun recording: greedy rollouts of the trained tables, and the learning curves
+# ## Rerun recordings: greedy rollouts of the trained tables; the learning curves apart
 
 # %%
 recorded = [s for s in specs if s.seed in seeds[:recorded_count]]
 with recording.Recording(paths.recordings() / "02_qlearning.rrd") as rec:
     greedy = recording.greedy_rollouts(rec, recorded)
+with recording.Recording(paths.recordings() / "02_qlearning_learning_curves.rrd") as rec:
     rec.learning_curves(table)
 greedy.groupby(["policy", "seed"])["reward"].sum().rename("iterations held")
+
+# %% [markdown]
+# ## A video of the greedy policy: the first α, the first seed (MuJoCo's renderer)
+
+# %%
+video.greedy_video(next(s for s in specs if s.seed == seeds[0]))

@@ -49,9 +49,9 @@ recorded_count: int = 2  # seeds per configuration whose greedy rollout is recor
 # %%
 import pandas as pd
 
-from replication import agents, files, parameters, paths, recording
+from replication import agents, files, parameters, paths
 from replication.analysis import measures
-from replication.outputs import figures
+from replication.outputs import figures, recording, video
 from replication.paper import experiments, settings
 from replication.runs import sweep
 
@@ -112,12 +112,19 @@ for name, s in runs.items():
     figures.show(fig, s.stem + "_aggregate", estimates, outcomes)
 
 # %% [markdown]
-# ## Rerun recording: greedy rollouts with their Q values, and the learning curves
+# ## Rerun recordings: greedy rollouts with their Q values; the learning curves apart
 
 # %%
 recorded = [s for name in runs for s in specs[name] if s.seed in seeds[:recorded_count]]
 with recording.Recording(paths.recordings() / "03_dqn.rrd") as rec:
     greedy = recording.greedy_rollouts(rec, recorded)
+with recording.Recording(paths.recordings() / "03_dqn_learning_curves.rrd") as rec:
     for table in tables.values():
         rec.learning_curves(table)
 greedy.groupby(["policy", "seed"])["reward"].sum().rename("iterations held")
+
+# %% [markdown]
+# ## A video of each network's greedy policy: its first α, the first seed (MuJoCo's renderer)
+
+# %%
+[video.greedy_video(next(s for s in specs[name] if s.seed == seeds[0])) for name in runs]

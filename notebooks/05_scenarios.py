@@ -50,9 +50,9 @@ moving_average: int = 100  # the authors' smoothing window (0: off)
 recorded_count: int = 1  # seeds per learner and variant rolled out in the recording
 
 # %%
-from replication import files, parameters, paths, recording
+from replication import files, parameters, paths
 from replication.analysis import measures
-from replication.outputs import figures
+from replication.outputs import figures, recording
 from replication.paper import experiments
 from replication.runs import sweep
 from replication.world import scenarios
@@ -102,7 +102,7 @@ for stem, variants in groups.items():
     figures.show(fig, stem + "_aggregate", estimates, outcomes)
 
 # %% [markdown]
-# ## Rerun recording: a greedy rollout of each learner under each variant, and the learning curves
+# ## Rerun recordings: a greedy rollout of each learner under each variant; the learning curves apart
 #
 # One tab per learner, in it one tab per variant (the runs are the cached ones above).
 
@@ -118,5 +118,6 @@ with recording.Recording(paths.recordings() / "05_scenarios.rrd") as rec:
     greedy = recording.greedy_rollouts(
         rec, [spec for spec, _ in recorded], names=[name for _, name in recorded]
     )
+with recording.Recording(paths.recordings() / "05_scenarios_learning_curves.rrd") as rec:
     logged = rec.learning_curves(table, group=("learner", "variant"))
 greedy.groupby("policy", sort=False)["reward"].sum().rename("iterations held")

@@ -13,8 +13,8 @@ import matplotlib.pyplot as plt
 import pandas as pd
 import pytest
 
-from replication import files, recording
-from replication.outputs import figures, report
+from replication import files
+from replication.outputs import figures, recording, report
 from replication.runs import executors, spec, store, sweep
 
 TINY = {"scenario": "learnable", "episodes": 4, "iterations": 40}

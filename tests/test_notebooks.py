@@ -16,7 +16,8 @@ import jupytext
 import pandas as pd
 import pytest
 
-from replication import paths, pipeline, recording
+from replication import paths, pipeline
+from replication.outputs import recording
 from replication.paper import experiments, settings
 from replication.world import scenarios
 
@@ -50,6 +51,9 @@ OUTPUTS = {
         "data/02_qlearning_capped_episodes.parquet",
         "recordings/02_qlearning.rrd",
         "recordings/02_qlearning.rbl",  # its blueprint
+        "recordings/02_qlearning_learning_curves.rrd",
+        "recordings/02_qlearning_learning_curves.rbl",
+        "videos/qlearning_alpha_0.7_gazebo_seed0.mp4",  # the first alpha's greedy policy
     ],
     "03_dqn": [
         *_fig("fig5_dqn_architecture"),
@@ -60,6 +64,10 @@ OUTPUTS = {
         "data/03_dqn_run1_episodes.parquet",
         "recordings/03_dqn.rrd",
         "recordings/03_dqn.rbl",  # its blueprint
+        "recordings/03_dqn_learning_curves.rrd",
+        "recordings/03_dqn_learning_curves.rbl",
+        "videos/dqn_20x20_gamma_0.999_alpha_0.65_gazebo_seed0.mp4",  # each network's
+        "videos/dqn_40x40_gamma_0.9_alpha_0.7_gazebo_seed0.mp4",
     ],
     "04_controllers": [
         *_fig("fig8_controllers", seeds=True),
@@ -82,6 +90,8 @@ OUTPUTS = {
         "data/05_scenarios_summary.csv",
         "recordings/05_scenarios.rrd",
         "recordings/05_scenarios.rbl",  # its blueprint
+        "recordings/05_scenarios_learning_curves.rrd",
+        "recordings/05_scenarios_learning_curves.rbl",
     ],
     "06_authors_world": [
         *_fig("fig_authors_prefill"),
