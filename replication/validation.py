@@ -74,6 +74,13 @@ class StorageError(ReplicationError):
     what = "directory"
 
 
+class BusyError(ReplicationError):
+    """A results directory or a run that another process holds: another pipeline's
+    settings or code version, or a holder that stopped (suspended) while holding it."""
+
+    what = "lock"
+
+
 def message(what: str, name: str, value: Any, allowed: str) -> str:
     """The one message format: ``<what> 'name' is <value!r>; allowed: <allowed>``."""
     return f"{what} {name!r} is {value!r}; allowed: {allowed}"
@@ -347,8 +354,23 @@ class Histogram(Bound):
 SEED = Integer(0, 2**32 - 1)
 #: A list of seeds: one run each, so a repeated seed would duplicate rows.
 SEEDS = ListOf(SEED, distinct=True)
+#: The largest count of anything (iterations, episodes, steps, updates, widths): 2**31 - 1.
+#: The compiled loops count in int64, but a count must also fit the int32 of a parquet
+#: column or a torch index, and 2**31 iterations of 1 ms are 25 days of simulated time
+#: per episode; the paper's runs count to 2000. (2**63 wrapped the old C loop's cap.)
+COUNT_MAX = 2**31 - 1
 #: A count of episodes, iterations, steps... that must be positive.
-POSITIVE = Integer(lo=1)
+POSITIVE = Integer(1, COUNT_MAX)
+#: A count where 0 means none or off (pre-fill steps, updates, target-network period).
+COUNT = Integer(0, COUNT_MAX)
+#: Replay capacity, transitions: preallocated at 33 bytes each, so 10**7 is 330 MB (the
+#: notebook's is 1000).
+MEMORY = Integer(1, 10**7)
+#: A hidden layer's width: a 2 x 4096 network has 17 M weights, 10**5 times the paper's
+#: 2 x 40; beyond it torch allocates gigabytes per layer.
+WIDTH = Integer(1, 4096)
+#: Pitch bins of the Q table: 10**5 bins of 10 actions are 8 MB per rate bin (paper: 20).
+PITCH_BINS = Integer(2, 10**5)
 #: Physics steps per agent iteration. 10 000 steps of the default 1 ms are 10 s of
 #: simulated time per iteration, far past any reading of the paper (1 or 100); 10**8 would
 #: hang on the first step and 10**12 overflows inside ``mj_step``.

@@ -27,11 +27,13 @@ from replication.learners.networks import (
     weights_of,
 )
 from replication.validation import (
+    COUNT,
+    MEMORY,
     POSITIVE,
+    WIDTH,
     Bound,
     Choice,
     ConfigError,
-    Integer,
     ListOf,
     Number,
     fail,
@@ -80,17 +82,17 @@ class DQNConfig(LearnerConfig):
 
     kind: ClassVar[str] = "dqn"
     BOUNDS: ClassVar[dict[str, Bound]] = {
-        "hidden": ListOf(POSITIVE),
+        "hidden": ListOf(WIDTH),
         "lr": Number(0.0, lo_open=True),
         "loss": Choice(DQN_LOSSES),
         "target_rule": Choice(DQN_TARGETS),
-        "memory": POSITIVE,
+        "memory": MEMORY,
         "batch": POSITIVE,
         "fit_batch": POSITIVE,
-        "prefill": Integer(lo=0),
-        "target_update": Integer(lo=0),
-        "updates_per_episode": Integer(lo=0),
-        "updates_per_step": Integer(lo=0),
+        "prefill": COUNT,
+        "target_update": COUNT,
+        "updates_per_episode": COUNT,
+        "updates_per_step": COUNT,
     }
 
     def __post_init__(self) -> None:

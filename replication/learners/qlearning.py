@@ -26,7 +26,7 @@ from typing import ClassVar
 import numpy as np
 
 from replication.learners.common import Episode, LearnerConfig
-from replication.validation import Bound, Choice, Integer, ListOf, Number
+from replication.validation import PITCH_BINS, Bound, Choice, ListOf, Number
 from replication.world import loops
 
 UPDATE_RULES = ("watkins", "paper")
@@ -56,7 +56,7 @@ class QLearningConfig(LearnerConfig):
     kind: ClassVar[str] = "qlearning"
     BOUNDS: ClassVar[dict[str, Bound]] = {
         "update_rule": Choice(UPDATE_RULES),
-        "pitch_bins": Integer(lo=2),
+        "pitch_bins": PITCH_BINS,
         "pitch_range": Number(0.0, lo_open=True),
         "rate_edges": ListOf(Number(), min_len=0, increasing=True),
     }
