@@ -40,6 +40,7 @@ into the ``.rrd`` and saved beside it as ``<name>.rbl`` (both written atomically
 
 from __future__ import annotations
 
+import errno
 import math
 import re
 from collections.abc import Sequence
@@ -177,26 +178,45 @@ class Recording:
 
     def close(self, complete: bool = True) -> None:
         """Flushes and closes the file: if ``complete``, sends :meth:`blueprint` into it,
-        saves it as :attr:`blueprint_path`, and renames the recording onto :attr:`path`;
-        else removes it (an interrupted recording never sits under the final name)."""
-        if not self._closed:
-            self._closed = True
-            try:
-                if complete:
-                    bp = self.blueprint()
-                    self.rec.send_blueprint(bp, make_active=True, make_default=True)
-                    with files.atomic_path(self.blueprint_path) as tmp:
-                        bp.save(self.application_id, tmp)
-            except BaseException:
-                complete = False
-                raise
-            finally:
-                self.rec.flush()
-                self.rec.disconnect()
-                if complete:
-                    self._file.commit()
-                else:
-                    self._file.discard()
+        renames the recording onto :attr:`path`, then saves the blueprint as
+        :attr:`blueprint_path` (never a blueprint without its recording); else removes it
+        (an interrupted recording never sits under the final name).
+
+        Raises:
+            OSError: naming :attr:`path` when the recording could not be written (a full
+                disk); its temporary file is removed.
+        """
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            bp = self.blueprint() if complete else None
+            if bp is not None:
+                self.rec.send_blueprint(bp, make_active=True, make_default=True)
+        except BaseException:
+            self._end(commit=False)
+            raise
+        self._end(commit=complete)
+        if bp is not None:
+            with files.atomic_path(self.blueprint_path) as tmp:
+                bp.save(self.application_id, tmp)
+
+    def _end(self, commit: bool) -> None:
+        """Flushes and closes the sink, then renames the recording onto its path or removes it."""
+        try:
+            self.rec.flush()
+            self.rec.disconnect()
+        except RuntimeError as err:  # rerun's file writer failed (a full disk...)
+            self._file.discard()
+            why = f"the recording could not be written ({err})"
+            raise OSError(errno.EIO, why, str(self.path)) from err
+        except BaseException:
+            self._file.discard()
+            raise
+        if commit:
+            self._file.commit()
+        else:
+            self._file.discard()
 
     # --- rollouts -----------------------------------------------------------------------
     def rollout(

@@ -144,3 +144,101 @@ def test_a_run_locked_by_another_process_is_waited_for_not_computed_twice(tmp_pa
     assert (busy.key in computed) is not finishes  # computed here only if the other died
     assert len(computed) == 3 + (not finishes)
     assert all(store.problem(root / s.key, s) is None for s in specs)
+
+
+# --- issue 20: liveness by lock, files read only once checked --------------------------------
+_WRITER_OF_ANOTHER_NAMESPACE = """
+import sys, time
+from replication import files
+files.os.getpid = lambda: int(sys.argv[2])  # the pid its own namespace gave it
+f = files.AtomicFile(sys.argv[1])
+print(f.tmp.name, flush=True)
+time.sleep(600)
+"""
+
+
+def test_a_temporary_is_stale_only_once_its_writer_lets_go_of_its_lock(tmp_path):
+    """A live writer whose temporary names a pid that is not running here (as in another
+    container of the same hostname): its lock keeps it; once it is gone, it is cleaned."""
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    writer = subprocess.Popen(
+        [
+            sys.executable,
+            "-c",
+            _WRITER_OF_ANOTHER_NAMESPACE,
+            str(tmp_path / "x.rrd"),
+            str(dead.pid),
+        ],
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        name = writer.stdout.readline().strip()
+        assert files.parse_temp(name)[1] == dead.pid  # a pid that is no process here
+        assert not files.is_stale(tmp_path / name)
+        assert files.clean_stale(tmp_path) == [] and (tmp_path / name).is_file()
+    finally:
+        writer.kill()
+        writer.wait()
+    assert files.is_stale(tmp_path / name)
+    assert files.clean_stale(tmp_path) == [tmp_path / name]
+
+
+def test_the_temporaries_of_this_process_are_locked_while_written(tmp_path):
+    f = files.AtomicFile(tmp_path / "a.csv")
+    d = files.Temporary(tmp_path / "run", directory=True)
+    assert files.is_held(f.tmp) and files.is_held(d.tmp)  # a probe from another descriptor
+    f.tmp.write_text("x\n")
+    f.commit()
+    d.discard()
+    assert (tmp_path / "a.csv").read_text() == "x\n" and not files.is_held(tmp_path / "a.csv")
+    assert not d.tmp.exists() and not _temps(tmp_path)
+
+
+def test_read_regular_checks_type_and_size_before_reading(tmp_path):
+    good = tmp_path / "good"
+    good.write_bytes(b"12345")
+    assert files.read_regular(good, size=5) == b"12345"
+    with pytest.raises(OSError, match="5 bytes, not 4"):
+        files.read_regular(good, size=4)
+    with pytest.raises(OSError, match="too large"):
+        files.read_regular(good, limit=4)
+    link = tmp_path / "zero"
+    link.symlink_to("/dev/zero")
+    with pytest.raises(OSError, match="a symlink, not a regular file"):
+        files.read_regular(link)
+    fifo = tmp_path / "fifo"
+    os.mkfifo(fifo)
+    t0 = time.monotonic()
+    with pytest.raises(OSError, match="not a regular file"):
+        files.read_regular(fifo)  # opened without blocking, refused before any read
+    assert time.monotonic() - t0 < 1
+    with pytest.raises(OSError, match="not a regular file"):
+        files.read_regular("/dev/zero")
+
+
+def test_a_lock_names_its_holder_and_beats_while_held(tmp_path, monkeypatch):
+    monkeypatch.setattr(files, "HEARTBEAT_S", 0.2)
+    lock = files.FileLock(tmp_path / "k")
+    assert lock.acquire(record={"what": "a test"})
+    who = files.holder(lock.path)
+    assert who["pid"] == os.getpid() and who["what"] == "a test"
+    first = lock.path.stat().st_mtime_ns
+    deadline = time.monotonic() + 5  # the heartbeat thread may be in a sleep of 2 s
+    while lock.path.stat().st_mtime_ns == first:
+        assert time.monotonic() < deadline, "no heartbeat"
+        time.sleep(0.05)
+    assert files.silent_for(lock.path) < 1.0
+    lock.release()
+    time.sleep(1.0)
+    assert files.silent_for(lock.path) > 0.6  # released: no more heartbeats
+
+
+def test_a_write_that_fails_names_the_final_path(tmp_path):
+    """A write error with no file name (ENOSPC from a writer's write()) gets the path."""
+    with pytest.raises(OSError) as err:
+        with files.atomic_path(tmp_path / "fig.pdf"):
+            raise OSError(28, "No space left on device")
+    assert err.value.errno == 28 and err.value.filename == str(tmp_path / "fig.pdf")
+    assert not _temps(tmp_path)
