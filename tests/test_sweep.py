@@ -8,6 +8,7 @@ import socket
 import subprocess
 import sys
 import textwrap
+from pathlib import Path
 
 import pandas as pd
 import pytest
@@ -345,3 +346,23 @@ def test_episode_columns_match_the_training_table():
     spec = RunSpec.make("dqn", "learnable", 2, 0, loss="huber")
     cols = spec.columns
     assert cols["agent_loss"] == "huber" and "loss" not in cols
+
+
+def test_a_sweep_holds_the_locks_of_the_runs_in_flight_only(tmp_path):
+    """Each run's lock is taken when its batch goes to a worker and released once it is
+    committed (it held one lock file open per run before any computed: issue 20)."""
+    from replication.runs import pool
+
+    root = tmp_path / "runs"
+    specs = grid("qlearning", seeds=list(range(12)), vary={"alpha": [0.7, 0.8]}, **TINY)
+    locks = str(root / store.LOCKS)
+    most = []
+
+    def held(spec, run_dir):
+        fds = Path("/proc/self/fd")
+        targets = [os.readlink(fds / fd) for fd in os.listdir(fds) if (fds / fd).is_symlink()]
+        most.append(sum(t.startswith(locks) for t in targets))
+
+    table = sweep.run_sweep(specs, root=root, workers=2, progress=False, on_result=held)
+    assert table["key"].nunique() == 24 and len(most) == 24
+    assert 1 <= max(most) <= pool.IN_FLIGHT * 2  # Q-learning batches hold one run each

@@ -11,34 +11,43 @@ worker; ``dask`` submits to ``dask.distributed.Client(address)``, the address fr
 With ``DASK_SCHEDULER`` set, the default executor is ``dask``. Specs cross a process
 boundary as plain data (:meth:`RunSpec.to_dict`).
 
+Local pool workers start from the package, never from the user's script: a spawned
+worker would otherwise run the ``__main__`` script again (a script without an
+``if __name__ == "__main__":`` guard would start its sweep once more in every worker).
 Workers never outlive the process that started them: each local pool worker calls
 :func:`replication.lifetime.die_with_parent` first (a parent-death signal and a parent-pid
-watchdog), so a killed pipeline or notebook kernel leaves no worker computing. A Dask
-scheduler is contacted once, up front, with a short timeout (:func:`check_scheduler`), and
-``REPLICATION_WORKERS`` is checked and capped at the core count (:func:`workers`).
+watchdog), so a killed pipeline or notebook kernel leaves no worker computing; they ignore
+Ctrl-C (the process that started them handles it and kills them, so an interrupt prints no
+traceback per worker). The pool is handed a few batches per worker at a time, each claimed
+(its runs locked) just before (:func:`run_local`'s ``start``). A Dask scheduler is
+contacted once, up front, with a short timeout (:func:`check_scheduler`; ``tcp://`` or
+``tls://``, the latter with Dask's TLS settings present), and ``REPLICATION_WORKERS`` is
+checked and capped at the core count (:func:`workers`).
 """
 
 from __future__ import annotations
 
 import contextlib
 import math
-import multiprocessing
 import os
 import socket
+import ssl
 import sys
 import tempfile
 import threading
 import time
 import urllib.parse
+from collections import deque
 from collections.abc import Callable, Mapping, Sequence
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from pathlib import Path
 from typing import Any
 
 from tqdm import tqdm as tqdm_std
 from tqdm.auto import tqdm as tqdm_auto
 
-from replication import lifetime, train
+from replication import train
+from replication.runs import pool
+from replication.runs.code_version import CODE_VERSION
 from replication.runs.spec import RunSpec
 from replication.validation import POSITIVE, Choice, SettingError, SweepError, fail
 
@@ -63,6 +72,12 @@ Failures = list[tuple[RunSpec, BaseException]]
 TARGET_BATCH = 5
 #: At most this many runs go to a worker as one batch.
 MAX_BATCH = 16
+#: Dask's TLS settings a ``tls://`` scheduler needs (its environment variables).
+DASK_TLS_ENV = (
+    "DASK_DISTRIBUTED__COMM__TLS__CA_FILE",
+    "DASK_DISTRIBUTED__COMM__TLS__CLIENT__CERT",
+    "DASK_DISTRIBUTED__COMM__TLS__CLIENT__KEY",
+)
 
 
 def batches(todo: Sequence[RunSpec], n_workers: int) -> list[list[RunSpec]]:
@@ -147,6 +162,7 @@ def compute_batch(specs: Sequence[Mapping[str, Any] | RunSpec]) -> list[dict[str
             "batch_wall_time_s": batch_wall,
             "host": socket.gethostname(),
             "pid": os.getpid(),
+            "code": CODE_VERSION,  # the worker's: a sweep refuses a run of another checkout
             "finished_unix": time.time(),
         }
         out.append({"key": spec.key, "files": files, "info": info})
@@ -176,7 +192,7 @@ def workers(n: int | None) -> int:
     env = os.environ.get(WORKERS_ENV, "").strip()
     if not env:
         return cores
-    if not (env.isdigit() and int(env) >= 1):
+    if not (env.isascii() and env.isdigit() and int(env) >= 1):  # not '²', which isdigit
         fail(SettingError, WORKERS_ENV, env, f"an integer >= 1 (capped at the {cores} cores)")
     return min(int(env), cores)
 
@@ -185,31 +201,37 @@ def check_scheduler(address: str | None = None, timeout: float = DASK_TIMEOUT_S)
     """Contacts the Dask scheduler (``address``, else ``$DASK_SCHEDULER``) once, with a
     short timeout; returns the address (None when none is named).
 
-    A ``tcp://`` or ``tls://`` address is tried with a plain TCP connection (no Dask
-    import): an unreachable scheduler fails here, in seconds, not 30 s into a sweep.
+    Only ``tcp://`` and ``tls://`` are accepted. A ``tcp://`` address is tried with a
+    plain TCP connection (no Dask import); a ``tls://`` one needs Dask's TLS settings (the
+    CA, this client's certificate and key: :data:`DASK_TLS_ENV` or Dask's config) and is
+    tried with a TLS handshake using them. An unreachable scheduler, or one that refuses
+    the certificate, fails here, in seconds, not 30 s into a sweep.
 
     Raises:
-        SettingError: a malformed address, or a scheduler that does not answer.
+        SettingError: a malformed address, another transport, missing TLS settings, or a
+            scheduler that does not answer.
     """
     named = address if address else os.environ.get(DASK_ENV, "").strip()
     if not named:
         return None
     what = "argument" if address else None
     name = "address" if address else DASK_ENV
-    allowed = "a Dask scheduler address tcp://host:port"
+    allowed = "a Dask scheduler address tcp://host:port or tls://host:port"
     try:
         url = urllib.parse.urlsplit(named if "://" in named else f"tcp://{named}")
         host, port = url.hostname, url.port
     except ValueError:
         host = port = None
-    if not host or port is None:
+    if not host or port is None or url.scheme not in ("tcp", "tls"):
         fail(SettingError, name, named, allowed, what)
-    if url.scheme not in ("tcp", "tls"):
-        return named  # another transport (inproc, ucx...): Dask's own timeout applies
+    tls = _tls_context(name, named, what) if url.scheme == "tls" else None
     try:
-        socket.create_connection((host, port), timeout=timeout).close()
-    except OSError as err:
-        reason = err.strerror or type(err).__name__
+        with socket.create_connection((host, port), timeout=timeout) as sock:
+            if tls is not None:
+                with tls.wrap_socket(sock, server_hostname=host) as conn:
+                    _accepted(conn)
+    except (OSError, ssl.SSLError) as err:
+        reason = getattr(err, "reason", None) or err.strerror or type(err).__name__
         fail(
             SettingError,
             name,
@@ -218,6 +240,54 @@ def check_scheduler(address: str | None = None, timeout: float = DASK_TIMEOUT_S)
             what,
         )
     return named
+
+
+def tls_security():
+    """Dask's ``Security`` for a ``tls://`` scheduler: the CA, this client's certificate
+    and key from :data:`DASK_TLS_ENV` (read now), else from Dask's config; encryption
+    required."""
+    from dask.distributed import Security  # optional: heavy import
+
+    config = Security()
+    ca, cert, key = (
+        os.environ.get(env) or getattr(config, attr)
+        for env, attr in zip(
+            DASK_TLS_ENV, ("tls_ca_file", "tls_client_cert", "tls_client_key"), strict=True
+        )
+    )
+    return Security(
+        tls_ca_file=ca, tls_client_cert=cert, tls_client_key=key, require_encryption=True
+    )
+
+
+def _accepted(conn: ssl.SSLSocket) -> None:
+    """Waits briefly for the scheduler's first bytes: with TLS 1.3 a server refuses a
+    client's certificate only after the handshake (an alert, or a closed connection)."""
+    conn.settimeout(1.0)
+    try:
+        if conn.recv(1) == b"":
+            raise ConnectionResetError(0, "the scheduler closed the connection (our certificate?)")
+    except TimeoutError:
+        pass  # it waits for us to speak: accepted
+
+
+def _tls_context(name: str, named: str, what: str | None) -> ssl.SSLContext:
+    """A client TLS context from the settings ``Client`` will use (:func:`tls_security`)."""
+    sec = tls_security()
+    found = (sec.tls_ca_file, sec.tls_client_cert, sec.tls_client_key)
+    missing = [env for env, v in zip(DASK_TLS_ENV, found, strict=True) if not v]
+    if missing:
+        need = f"a tls:// scheduler with Dask's TLS settings (missing: {', '.join(missing)})"
+        fail(SettingError, name, named, need, what)
+    ctx = ssl.SSLContext(ssl.PROTOCOL_TLS_CLIENT)
+    ctx.check_hostname = False  # as Dask: the certificates, signed by the CA, identify
+    try:
+        ctx.load_verify_locations(sec.tls_ca_file)
+        ctx.load_cert_chain(sec.tls_client_cert, sec.tls_client_key)
+    except (OSError, ssl.SSLError) as err:
+        why = getattr(err, "strerror", None) or str(err)
+        fail(SettingError, name, named, f"a tls:// scheduler with readable TLS files ({why})", what)
+    return ctx
 
 
 def describe(kind: str, n_todo: int, n_workers: int | None, address: str | None, client) -> str:
@@ -238,44 +308,46 @@ def _handle_batch(batch: list[RunSpec], payloads, handle: Callable, n_workers: i
         handle(spec, {**payload, "info": {**payload["info"], "workers": n_workers}})
 
 
-def run_local(todo: list[RunSpec], n_workers: int | None, handle: Callable) -> Failures:
-    """Computes ``todo`` in this process or on a local pool, in :func:`batches`;
-    ``handle(spec, payload)`` is called in this process for each run as its batch
-    finishes (each run is committed on its own)."""
+def _as_is(batch: Sequence[RunSpec]) -> Sequence[RunSpec]:
+    """What ``start`` does to a batch when no sweep claims it: nothing."""
+    return batch
+
+
+def run_local(
+    todo: list[RunSpec],
+    n_workers: int | None,
+    handle: Callable,
+    start: Callable[[Sequence[RunSpec]], Sequence[RunSpec]] = _as_is,
+) -> Failures:
+    """Computes ``todo`` in this process or on a local pool (:mod:`replication.runs.pool`),
+    in :func:`batches`; ``start(batch)`` is called just before a batch is computed (it
+    returns the runs to compute of it: the sweep claims them there), and
+    ``handle(spec, payload)`` in this process for each run as its batch finishes (each
+    run is committed on its own)."""
     failures: Failures = []
     capacity = workers(n_workers)
     n = max(1, min(capacity, len(todo)))
     work = batches(todo, n)
+
+    def done(batch, payloads, err) -> None:
+        if err is not None:
+            failures.extend((spec, err) for spec in batch)
+        else:
+            _handle_batch(list(batch), payloads, handle, capacity)
+
     if n == 1:
         for batch in work:
+            batch = list(start(batch))
+            if not batch:
+                continue
             try:
                 payloads = compute_batch(batch)
             except Exception as err:  # noqa: BLE001 - collected and re-raised by the sweep
-                failures += [(spec, err) for spec in batch]
+                done(batch, None, err)
                 continue
-            _handle_batch(batch, payloads, handle, capacity)
+            done(batch, payloads, None)
         return failures
-    ctx = multiprocessing.get_context("spawn")
-    n = min(n, len(work))
-    # Each worker's first act, before the heavy imports: end with this process.
-    life = {"initializer": lifetime.die_with_parent, "initargs": (os.getpid(),)}
-    with ProcessPoolExecutor(max_workers=n, mp_context=ctx, **life) as pool:
-        pending = {pool.submit(compute_batch, [s.to_dict() for s in b]): b for b in work}
-        try:
-            while pending:
-                done, _ = wait(pending, return_when=FIRST_COMPLETED)
-                for fut in done:
-                    batch = pending.pop(fut)
-                    err = fut.exception()
-                    if err is not None:
-                        failures += [(spec, err) for spec in batch]
-                    else:
-                        _handle_batch(batch, fut.result(), handle, capacity)
-        except BaseException:
-            for fut in pending:
-                fut.cancel()
-            pool.shutdown(wait=False, cancel_futures=True)
-            raise
+    pool.run_batches(compute_batch, work, min(n, len(work)), start, done, RunSpec.to_dict)
     return failures
 
 
@@ -285,50 +357,76 @@ def dask_workers(client) -> int:
     return max(1, sum(int(w.get("nthreads", 1)) for w in info.values()))
 
 
+@contextlib.contextmanager
+def _dask_client(address: str | None, client, n_workers: int | None):
+    """The client to submit to: the one given, one of the scheduler named (with Dask's
+    security settings, TLS for ``tls://``), or one of a local cluster started here."""
+    from dask.distributed import Client, LocalCluster  # optional: heavy import
+
+    if client is not None:
+        yield client
+        return
+    address = address or os.environ.get(DASK_ENV)
+    with contextlib.ExitStack() as stack:
+        if address:
+            tls = address.startswith("tls://")
+            security = tls_security() if tls else None
+            client = stack.enter_context(Client(address, timeout=DASK_TIMEOUT_S, security=security))
+        else:  # no scheduler named: a local cluster, one single-threaded worker per core
+            cluster = stack.enter_context(
+                LocalCluster(
+                    n_workers=workers(n_workers),
+                    threads_per_worker=1,
+                    processes=True,
+                    dashboard_address=None,
+                )
+            )
+            client = stack.enter_context(Client(cluster))
+        yield client
+
+
 def run_dask(
-    todo: list[RunSpec], address: str | None, client, n_workers: int | None, handle: Callable
+    todo: list[RunSpec],
+    address: str | None,
+    client,
+    n_workers: int | None,
+    handle: Callable,
+    start: Callable[[Sequence[RunSpec]], Sequence[RunSpec]] = _as_is,
 ) -> Failures:
     """Computes ``todo`` on Dask (a client, a scheduler address, or a local cluster), in
-    the same :func:`batches` as local for the same number of workers."""
-    from dask.distributed import Client, LocalCluster, as_completed  # optional: heavy import
+    the same :func:`batches` as local for the same number of workers, a few batches per
+    worker thread in flight (each through ``start`` just before it is submitted)."""
+    from dask.distributed import as_completed  # optional: heavy import
 
     failures: Failures = []
-    with contextlib.ExitStack() as stack:
-        if client is None:
-            address = address or os.environ.get(DASK_ENV)
-            if address:
-                client = stack.enter_context(Client(address, timeout=DASK_TIMEOUT_S))
-            else:  # no scheduler named: a local cluster, one single-threaded worker per core
-                cluster = stack.enter_context(
-                    LocalCluster(
-                        n_workers=workers(n_workers),
-                        threads_per_worker=1,
-                        processes=True,
-                        dashboard_address=None,
-                    )
-                )
-                client = stack.enter_context(Client(cluster))
+    with _dask_client(address, client, n_workers) as client:
         capacity = dask_workers(client)
-        work = batches(todo, capacity)
-        futures = [
-            client.submit(
-                compute_batch,
-                [s.to_dict() for s in batch],
-                key="replication-batch-" + "-".join(s.key for s in batch)[:200],
-                pure=False,
-            )
-            for batch in work
-        ]
-        by_key = {f.key: batch for f, batch in zip(futures, work, strict=True)}
+        queue = deque(batches(todo, capacity))
+        live: dict[str, tuple[Any, list[RunSpec]]] = {}  # future key -> (future, batch)
+        running = as_completed([])
+
+        def submit() -> None:
+            while queue and len(live) < pool.IN_FLIGHT * capacity:
+                batch = list(start(queue.popleft()))
+                if batch:
+                    key = "replication-batch-" + "-".join(s.key for s in batch)[:200]
+                    fut = client.submit(
+                        compute_batch, [s.to_dict() for s in batch], key=key, pure=False
+                    )
+                    live[fut.key] = (fut, batch)
+                    running.add(fut)
+
         try:
-            for fut in as_completed(futures):
-                batch = by_key[fut.key]
+            submit()
+            for fut in running:
+                _, batch = live.pop(fut.key)
                 if fut.status == "error":
                     failures += [(spec, fut.exception()) for spec in batch]
                 else:
                     _handle_batch(batch, fut.result(), handle, capacity)
+                submit()
         except BaseException:
-            client.cancel(futures)
+            client.cancel([f for f, _ in live.values()])
             raise
     return failures
 

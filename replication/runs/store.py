@@ -7,14 +7,16 @@ size, the key, and a digest of itself. The run is written into a temporary sibli
 :func:`replication.files.temp_name`) and renamed into place, so a run directory is either
 complete or absent.
 
-A cached run is used only if it passes :func:`problem`: every file matches its checksum,
-``meta.json`` is unedited and the recorded spec is the spec asked for. One that fails is
-moved aside into ``runs/.replication-quarantine/`` (never deleted), named in one
-:class:`CacheWarning` line, and recomputed by the sweep. :func:`clean_stale` removes only
-the project's own temporary names. While a process computes a run it holds an advisory
-lock on ``runs/.replication-locks/<key>`` (:func:`claim`), so two pipelines on one
-results directory share the work. Only the process that called the sweep writes here
-(workers return bytes), so a Dask cluster needs no shared filesystem.
+A cached run is used only if it passes :func:`problem`: every file is a regular file
+(never a symlink, a FIFO or a device) of the size ``meta.json`` records, checked before it
+is read, and matches its checksum; ``meta.json`` is unedited and the recorded spec is the
+spec asked for. One that fails, or whose state or table cannot be loaded, is moved aside
+into ``runs/.replication-quarantine/`` (never deleted), named in one :class:`CacheWarning`
+line, and recomputed by the sweep. :func:`clean_stale` removes only the project's own
+temporary names. While a process computes a run it holds an advisory lock on
+``runs/.replication-locks/<key>`` (:func:`lock`; :mod:`replication.runs.claims`), so two
+pipelines on one results directory share the work. Only the process that called the
+sweep writes here (workers return bytes), so a Dask cluster needs no shared filesystem.
 """
 
 from __future__ import annotations
@@ -46,6 +48,8 @@ STORE_FORMAT = 2
 QUARANTINE = ".replication-quarantine"
 #: Where the per-key lock files live (inside the runs directory).
 LOCKS = ".replication-locks"
+#: The largest ``meta.json`` or ``spec.json`` read, bytes (a few kB in practice).
+SMALL_FILE = 1 << 20
 
 
 class CacheWarning(UserWarning):
@@ -127,32 +131,40 @@ def _write_files(directory: Path, spec: RunSpec, payload: Mapping[str, Any]) -> 
 
 
 def commit(root: Path, spec: RunSpec, payload: Mapping[str, Any]) -> Path:
-    """Writes a computed run atomically as ``root/<key>`` (temp dir, then rename).
+    """Writes a computed run atomically as ``root/<key>`` (a locked temporary directory,
+    then a rename).
 
     If a directory of that name is already there, a verified copy of the run (another
     writer finished first) is kept; anything else is quarantined, not deleted.
+
+    Raises:
+        OSError: naming the run directory (a full disk...); nothing is left behind.
     """
     root = Path(root)
     root.mkdir(parents=True, exist_ok=True)
     final = root / spec.key
-    tmp = root / files.temp_name(spec.key)
+    tmp = files.Temporary(final, directory=True)
     try:
-        tmp.mkdir()
-        _write_files(tmp, spec, payload)
         try:
-            os.rename(tmp, final)
+            _write_files(tmp.tmp, spec, payload)
+        except OSError as err:
+            if err.errno is None:
+                raise
+            why = f"{err.strerror} (writing run {spec.label})"
+            raise OSError(err.errno, why, str(final)) from err
+        try:
+            tmp.commit()
         except OSError:
             if not final.exists():
                 raise
             why = problem(final, spec)
             if why is not None:  # not this run: moved aside, then ours takes the name
                 quarantine(final, spec, why, "replaced by the run just computed")
-                os.rename(tmp, final)
+                tmp.commit()
             # else another writer finished the same run first: keep theirs
         files.fsync(root)
     finally:
-        if tmp.exists():
-            files.remove(tmp)
+        tmp.discard()  # a no-op once committed
     return final
 
 
@@ -166,23 +178,37 @@ def clean_stale(root: Path) -> list[Path]:
 
 
 # --- checking -----------------------------------------------------------------------------
+def _unreadable(name: str, err: OSError) -> str:
+    if isinstance(err, FileNotFoundError):
+        return f"{name} is missing"
+    return f"{name} is unreadable ({err.strerror or type(err).__name__})"
+
+
 def _integrity(d: Path) -> tuple[dict | None, str | None]:
-    """``(meta, None)`` if every file of ``d`` matches meta.json, else ``(None, why)``."""
+    """``(meta, None)`` if every file of ``d`` matches meta.json, else ``(None, why)``.
+
+    Each file is checked to be a regular file of the recorded size before it is read.
+    """
     try:
-        meta = json.loads((d / COMPLETE_MARKER).read_bytes())
+        meta = json.loads(files.read_regular(d / COMPLETE_MARKER, limit=SMALL_FILE))
     except FileNotFoundError:
         return None, "no meta.json"
-    except (OSError, ValueError) as err:
+    except OSError as err:
+        return None, _unreadable(COMPLETE_MARKER, err)
+    except ValueError as err:
         return None, f"meta.json is unreadable ({type(err).__name__})"
     if not isinstance(meta, dict) or not isinstance(meta.get("files"), dict):
         return None, "meta.json lists no checksums"
     if meta.get("digest") != _self_digest(meta):
         return None, "meta.json does not match its digest (edited)"
     for name, want in sorted(meta["files"].items()):
+        size = want.get("size") if isinstance(want, dict) else None
+        if not isinstance(size, int) or size < 0 or "/" in name:
+            return None, f"meta.json records no size for {name!r}"
         try:
-            data = (d / name).read_bytes()
-        except OSError:
-            return None, f"{name} is missing"
+            data = files.read_regular(d / name, size=size)
+        except OSError as err:
+            return None, _unreadable(name, err)
         if _checksum(data) != want:
             return None, f"{name} does not match its checksum ({len(data)} bytes)"
     return meta, None
@@ -205,7 +231,7 @@ def problem(d: str | Path, spec: RunSpec) -> str | None:
     if set(meta["files"]) != wanted:
         return f"meta.json lists {sorted(meta['files'])}, not {sorted(wanted)}"
     try:
-        stored = json.loads((d / "spec.json").read_bytes())
+        stored = json.loads(files.read_regular(d / "spec.json", limit=SMALL_FILE))
         recorded = RunSpec.from_dict(stored["spec"])
     except (OSError, ValueError, KeyError, TypeError, AttributeError, ReplicationError) as err:
         return f"spec.json does not hold a spec ({type(err).__name__})"
@@ -275,42 +301,6 @@ def lock(root: str | Path, key: str) -> files.FileLock:
     return files.FileLock(Path(root) / LOCKS / key)
 
 
-def claim(
-    root: str | Path, specs: Sequence[RunSpec]
-) -> tuple[dict[str, files.FileLock], list[RunSpec], list[RunSpec]]:
-    """Takes the free locks of ``specs``' keys without waiting.
-
-    Returns ``(held, mine, theirs)``: the locks taken (key -> lock), the runs to compute
-    here (locked and still not stored), and the runs another process is computing. Runs
-    that another process finished meanwhile are in neither list (their locks are freed).
-    """
-    held: dict[str, files.FileLock] = {}
-    mine, theirs = [], []
-    for spec in specs:
-        lk = lock(root, spec.key)
-        if not lk.acquire(blocking=False):
-            theirs.append(spec)
-        elif verified(root, spec):
-            lk.release()
-        else:
-            held[spec.key] = lk
-            mine.append(spec)
-    return held, mine, theirs
-
-
-def wait_for(root: str | Path, specs: Sequence[RunSpec]) -> list[RunSpec]:
-    """Waits until no other process computes ``specs``; returns those still not stored
-    (their computer stopped without finishing them). Holds no lock while it waits."""
-    missing = []
-    for spec in specs:
-        lk = lock(root, spec.key)
-        lk.acquire(blocking=True)
-        lk.release()
-        if not verified(root, spec):
-            missing.append(spec)
-    return missing
-
-
 # --- reading ------------------------------------------------------------------------------
 def load_table(specs: Sequence[RunSpec], root: str | Path | None = None) -> pd.DataFrame:
     """The tidy per-episode table of finished runs, config columns first.
@@ -320,8 +310,7 @@ def load_table(specs: Sequence[RunSpec], root: str | Path | None = None) -> pd.D
     """
     frames = []
     for spec in specs:
-        d = _checked_dir(spec, root)
-        ep = pd.read_parquet(io.BytesIO((d / "episodes.parquet").read_bytes()))
+        ep = _loaded(spec, root, "episodes.parquet", lambda p: pd.read_parquet(_bytes(p)))
         for name, value in reversed(list(spec.columns.items())):
             ep.insert(0, name, [value] * len(ep))
         frames.append(ep)
@@ -338,28 +327,73 @@ def run_info(specs: Sequence[RunSpec], root: str | Path | None = None) -> pd.Dat
         if spec.key in seen:
             continue
         seen.add(spec.key)
-        info = json.loads((_checked_dir(spec, root) / "run.json").read_bytes())
+        info = json.loads(_bytes(_checked_dir(spec, root) / "run.json"))
         rows.append({**spec.columns, **{k: v for k, v in info.items() if k != "key"}})
     return pd.DataFrame(rows)
 
 
-def committed_since(t_unix: float, root: str | Path | None = None) -> list[dict[str, Any]]:
-    """``run.json`` of every run this store committed at or after ``t_unix`` (the runs a
-    pipeline run computed, whatever their settings)."""
+def _bytes(path: Path) -> io.BytesIO:
+    """A verified run's file, read as a regular file (it may not have become a FIFO)."""
+    return io.BytesIO(files.read_regular(path, limit=1 << 34))
+
+
+def _loaded(spec: RunSpec, root, name: str, load):
+    """``load(path)`` of one of a verified run's files; a file that passes its checksum
+    but cannot be loaded (written by someone else's tool) quarantines the run."""
+    d = _checked_dir(spec, root)
+    try:
+        return load(d / name)
+    except Exception as err:  # noqa: BLE001 - any failure to load: the run is not usable
+        why = f"{name} cannot be loaded ({type(err).__name__}: {str(err)[:200]})"
+        quarantine(d, spec, why, "run the sweep again to recompute it")
+        raise SweepError(f"run {spec.label} [{spec.key}]: {why}; it was moved aside") from err
+
+
+def _run_record(d: Path) -> dict[str, Any] | None:
+    """A committed run directory's ``run.json``, if it is the one its meta.json records."""
+    try:
+        meta = json.loads(files.read_regular(d / COMPLETE_MARKER, limit=SMALL_FILE))
+        want = meta["files"]["run.json"]
+        data = files.read_regular(d / "run.json", size=int(want["size"]))
+        ok = meta.get("digest") == _self_digest(meta) and _checksum(data) == want
+        info = json.loads(data) if ok else None
+    except (OSError, ValueError, KeyError, TypeError, AttributeError):
+        return None
+    return info if isinstance(info, dict) else None
+
+
+def committed_since(
+    t_unix: float,
+    root: str | Path | None = None,
+    code: str | None = None,
+    pipeline: str | None = None,
+) -> list[dict[str, Any]]:
+    """``run.json`` of every run this store committed at or after ``t_unix``: the runs a
+    pipeline run computed (``pipeline``: only those its id recorded; ``code``: only those
+    of this code version). A ``run.json`` that meta.json does not vouch for, or that is
+    not a record of numbers, is skipped."""
     root = _root(root)
     out = []
     if not root.is_dir():
         return out
     for d in sorted(root.iterdir()):
-        f = d / "run.json"
-        if not (is_complete(d) and f.is_file()):
+        if len(d.name) != 12 or not is_complete(d):
+            continue
+        info = _run_record(d)
+        if info is None:
             continue
         try:
-            info = json.loads(f.read_text())
-        except json.JSONDecodeError:
+            when = float(info.get("committed_unix", -1.0))
+            steps = int(info.get("physics_steps", 0))
+        except (TypeError, ValueError):
             continue
-        if float(info.get("committed_unix", -1.0)) >= t_unix:
-            out.append(info)
+        if when < t_unix or steps < 0:
+            continue
+        if code is not None and info.get("code") != code:
+            continue
+        if pipeline is not None and info.get("pipeline") != pipeline:
+            continue
+        out.append(info)
     return out
 
 
@@ -367,9 +401,10 @@ def load_state(spec: RunSpec, root: str | Path | None = None) -> dict:
     """The final agent state of a finished run (numpy arrays or a torch state dict).
 
     Raises:
-        SweepError: the run is not stored, or failed its check (then it is quarantined).
+        SweepError: the run is not stored, failed its check, or its state cannot be
+            loaded (then it is quarantined).
     """
-    return _load_state(_checked_dir(spec, root) / state_file(spec))
+    return _loaded(spec, root, state_file(spec), _load_state)
 
 
 def load_policy(spec: RunSpec, root: str | Path | None = None):
@@ -408,10 +443,10 @@ def read_all(
         if not (d.is_dir() and is_complete(d)) or files.parse_temp(d.name) is not None:
             continue
         try:
-            meta = json.loads((d / COMPLETE_MARKER).read_bytes())
+            meta = json.loads(files.read_regular(d / COMPLETE_MARKER, limit=SMALL_FILE))
             if not isinstance(meta, dict) or "store_format" not in meta:
                 continue  # an older store's run: no key of this code points at it
-            stored = json.loads((d / "spec.json").read_bytes())
+            stored = json.loads(files.read_regular(d / "spec.json", limit=SMALL_FILE))
             if stored.get("config", {}).get("code") != CODE_VERSION:
                 continue
             spec = RunSpec.from_dict(stored["spec"])

@@ -11,7 +11,10 @@ an interrupted sweep resumes where it stopped (:mod:`replication.runs.store`); w
 are computed is :mod:`replication.runs.executors`. Before anything is computed the sweep
 checks every cached run (a copy that fails is quarantined and recomputed), the workers
 setting, the Dask scheduler and that the runs directory can be written; a run another
-process is computing (its key's lock is held) is waited for, not computed twice.
+process is computing (its key's lock is held) is waited for, not computed twice
+(:mod:`replication.runs.claims`). A run is locked when its batch is handed to a worker and
+unlocked once it is committed. A run computed by another code version (a Dask worker on
+another checkout) is refused, not stored.
 """
 
 from __future__ import annotations
@@ -25,12 +28,16 @@ from typing import Any
 import pandas as pd
 
 from replication import files, paths
-from replication.runs import executors, store
+from replication.runs import claims, executors, store
+from replication.runs.code_version import CODE_VERSION
 from replication.runs.spec import RunSpec, validate
 from replication.validation import SweepError
 
 #: Environment variable the pipeline sets to the running notebook's name (progress lines).
 LABEL_ENV = "REPLICATION_NOTEBOOK"
+#: Environment variable the pipeline sets to its run's id: each run this sweep commits
+#: records it in ``run.json``, so the pipeline's physics floor counts its own runs only.
+PIPELINE_ENV = "REPLICATION_PIPELINE"
 
 
 def run_sweep(
@@ -73,6 +80,8 @@ def run_sweep(
             answer (before anything runs).
         StorageError: runs to compute and a runs directory that cannot be written
             (before anything runs).
+        BusyError: a run another process holds, and that process shows no sign of life
+            (suspended) for :data:`replication.files.STALL_S` s.
     """
     specs = list(specs)
     validate(specs)
@@ -81,11 +90,7 @@ def run_sweep(
     store.clean_stale(root)
     label = os.environ.get(LABEL_ENV, "") if label is None else label
 
-    unique: dict[str, RunSpec] = {}
-    for s in specs:
-        unique.setdefault(s.key, s)
-    cached = [k for k, s in unique.items() if store.verified(root, s)]
-    todo = [s for k, s in unique.items() if k not in set(cached)]
+    unique, todo = _plan(specs, root)
     where = executors.describe(kind, len(todo), workers, address, client)
     if todo:
         if kind == "dask" and client is None:
@@ -93,60 +98,112 @@ def run_sweep(
         files.ensure_writable(root, "runs")
     # Under the pipeline (its notebook's name set), a text bar: it goes to make's stderr.
     text = bool(os.environ.get(LABEL_ENV))
-    bar = executors.Progress(label, len(unique), len(cached), progress, where, text)
+    bar = executors.Progress(label, len(unique), len(unique) - len(todo), progress, where, text)
 
-    computed: list[str] = []
-    held: dict[str, files.FileLock] = {}
+    work = _Computation(root, bar, on_result)
 
-    def handle(spec: RunSpec, payload: Mapping[str, Any]) -> None:
-        # When this process committed it (the pipeline's floor counts the runs it computed).
-        payload = {**payload, "info": {**payload["info"], "committed_unix": time.time()}}
-        run_dir = store.commit(root, spec, payload)
-        computed.append(spec.key)
-        if spec.key in held:  # another process waiting for this run may go on
-            held.pop(spec.key).release()
-        bar.update(spec, payload["info"])
-        if on_result is not None:
-            on_result(spec, run_dir)
+    def execute(remaining, start, handle) -> executors.Failures:
+        if kind == "local":
+            return executors.run_local(remaining, workers, handle, start)
+        return executors.run_dask(remaining, address, client, workers, handle, start)
 
     t0 = time.perf_counter()
-    failures: executors.Failures = []
-    remaining = todo
     try:
-        while remaining:
-            taken, mine, theirs = store.claim(root, remaining)
-            held.update(taken)
-            try:
-                if mine and kind == "local":
-                    failures += executors.run_local(mine, workers, handle)
-                elif mine:
-                    failures += executors.run_dask(mine, address, client, workers, handle)
-            finally:
-                for lk in held.values():
-                    lk.release()
-                held.clear()
-            if theirs and progress:
-                print(
-                    f"{bar.label}waiting for {len(theirs)} runs another process is computing",
-                    flush=True,
-                )
-            remaining = store.wait_for(root, theirs)  # those it did not finish, if any
+        work.run(todo, execute, progress)
     finally:
         bar.close()
-    wall = time.perf_counter() - t0
-    cached = [k for k in unique if k not in set(computed)]  # here before, or by another
-    if failures:
-        lines = "\n".join(f"  {s.label} [{s.key}]: {type(e).__name__}: {e}" for s, e in failures)
-        raise SweepError(
-            f"{len(failures)} of {len(todo)} runs failed (the others are saved):\n{lines}"
-        )
-
-    table = store.load_table(specs, root=root)
-    table.attrs["sweep"] = {
-        "computed": computed,
-        "cached": cached,
-        "wall_time_s": wall,
-        "iterations": int(table["length"].sum()) if len(table) else 0,
-        "executor": kind,
-    }
+    work.wall = time.perf_counter() - t0
+    table = work.table(specs, unique, len(todo))
+    table.attrs["sweep"]["executor"] = kind
     return table
+
+
+def _plan(specs: Sequence[RunSpec], root: Path) -> tuple[dict[str, RunSpec], list[RunSpec]]:
+    """The distinct runs by key, and those the store does not hold verified (a copy that
+    fails its check is quarantined)."""
+    unique: dict[str, RunSpec] = {}
+    for s in specs:
+        unique.setdefault(s.key, s)
+    stored = {k for k, s in unique.items() if store.verified(root, s)}
+    return unique, [s for k, s in unique.items() if k not in stored]
+
+
+class _Computation:
+    """The runs one sweep computes: each batch claimed as it goes to a worker
+    (:func:`replication.runs.claims.claim`), each run committed and unlocked as it comes
+    back, then the runs another process held waited for (and computed here if it did not
+    finish them)."""
+
+    def __init__(self, root: Path, bar: executors.Progress, on_result):
+        self.root, self.bar, self.on_result = root, bar, on_result
+        self.held: dict[str, files.FileLock] = {}
+        self.theirs: list[RunSpec] = []
+        self.computed: list[str] = []
+        self.failures: executors.Failures = []
+        self.pipeline = os.environ.get(PIPELINE_ENV, "")
+        self.wall = 0.0
+
+    def start(self, batch: Sequence[RunSpec]) -> list[RunSpec]:
+        """Locks the runs of a batch about to be computed; returns those to compute here."""
+        taken, mine, busy = claims.claim(self.root, batch)
+        self.held.update(taken)
+        self.theirs.extend(busy)
+        return mine
+
+    def handle(self, spec: RunSpec, payload: Mapping[str, Any]) -> None:
+        """Commits a computed run (refused if another code version computed it)."""
+        code = payload["info"].get("code", CODE_VERSION)
+        if code != CODE_VERSION:
+            why = f"computed by code version {code}, not this checkout's {CODE_VERSION}"
+            self.failures.append((spec, SweepError(f"{why} (a Dask worker on another checkout?)")))
+            return
+        # When this process committed it, and for which pipeline run (its physics floor).
+        info = {**payload["info"], "committed_unix": time.time(), "pipeline": self.pipeline}
+        run_dir = store.commit(self.root, spec, {**payload, "info": info})
+        self.computed.append(spec.key)
+        if spec.key in self.held:  # another process waiting for this run may go on
+            self.held.pop(spec.key).release()
+        self.bar.update(spec, info)
+        if self.on_result is not None:
+            self.on_result(spec, run_dir)
+
+    def table(self, specs: Sequence[RunSpec], unique: Mapping[str, RunSpec], n_todo: int):
+        """The sweep's table, read back from the store (:func:`run_sweep`'s ``attrs``).
+
+        Raises:
+            SweepError: runs failed (the others were committed), each named.
+        """
+        if self.failures:
+            lines = "\n".join(
+                f"  {s.label} [{s.key}]: {type(e).__name__}: {e}" for s, e in self.failures
+            )
+            raise SweepError(
+                f"{len(self.failures)} of {n_todo} runs failed (the others are saved):\n{lines}"
+            )
+        done_here = set(self.computed)
+        table = store.load_table(specs, root=self.root)
+        table.attrs["sweep"] = {
+            "computed": self.computed,
+            "cached": [k for k in unique if k not in done_here],  # here before, or by another
+            "wall_time_s": self.wall,
+            "iterations": int(table["length"].sum()) if len(table) else 0,
+        }
+        return table
+
+    def run(self, todo: list[RunSpec], execute: Callable, progress: bool) -> None:
+        """Computes ``todo`` with ``execute(remaining, start, handle)``, then what others held."""
+        remaining = todo
+        while remaining:
+            try:
+                self.failures += execute(remaining, self.start, self.handle)
+            finally:
+                for lk in self.held.values():
+                    lk.release()
+                self.held.clear()
+            busy, self.theirs = self.theirs, []
+            if busy and progress:
+                print(
+                    f"{self.bar.label}waiting for {len(busy)} runs another process is computing",
+                    flush=True,
+                )
+            remaining = claims.wait_for(self.root, busy)  # those it did not finish, if any
