@@ -14,7 +14,16 @@ export MKL_NUM_THREADS ?= 1
 help:  ## list the targets
 	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | sed 's/:.*## /\t/'
 
-# The venv is rebuilt whenever environment.lock is newer than it.
+# The venv is rebuilt whenever environment.lock is newer than it. Its IPython kernels load
+# replication.parameters as an extension: papermill's injected parameters run only if they
+# are plain `name = literal` lines (README, "Direct papermill").
+KERNEL_CONFIG := $(VENV)/etc/ipython/ipython_kernel_config.py
+define KERNEL_CONFIG_TEXT
+# Written by the Makefile: papermill's injected parameters are checked before they run.
+c.InteractiveShellApp.extensions.append("replication.parameters")
+endef
+export KERNEL_CONFIG_TEXT
+
 $(STAMP): environment.lock
 	rm -rf $(VENV)
 	$(PYTHON) -m venv $(VENV)
@@ -24,9 +33,12 @@ $(STAMP): environment.lock
 	$(PY) -m ipykernel install --sys-prefix --name replication --display-name "replication (.venv)" >/dev/null
 	touch $@
 
-venv: $(STAMP)  ## create .venv from environment.lock
+$(KERNEL_CONFIG): $(STAMP)
+	mkdir -p $(@D) && printf '%s\n' "$$KERNEL_CONFIG_TEXT" > $@
 
-test: $(STAMP)  ## run the test suite (fast; the README's test command)
+venv: $(STAMP) $(KERNEL_CONFIG)  ## create .venv from environment.lock
+
+test: $(STAMP) $(KERNEL_CONFIG)  ## run the test suite (fast; the README's test command)
 	$(PY) -m pytest -q -n 2 --dist loadgroup -m "not slow and not lab"
 
 test-lab: $(STAMP)  ## a fresh JupyterLab server opens every notebook: no server error, no kernel warning (about a minute)
@@ -73,16 +85,24 @@ clean:  ## remove the venv and caches
 # make replicate                 the paper's settings: 1500 episodes x 2000 iterations, 5 seeds
 # make replicate QUICK=1         the same pipeline, small (a few minutes)
 # make replicate SEEDS="0 1 2" SCENARIO=paper
-# With DASK_SCHEDULER=tcp://host:port set, the sweeps run on that Dask cluster.
+# make replicate ONLY=02_qlearning EPISODES=300 ITERATIONS=1000   one notebook, own settings
+# make replicate WAIT=1          wait for a pipeline of other settings on the results dir
+# With DASK_SCHEDULER=tcp://host:port (or tls://) set, the sweeps run on that Dask cluster.
+# The recipe execs the pipeline: it is make's own child, and ends with make (killed, or
+# signalled alone: replication/lifetime.py).
 SEEDS ?=
 SCENARIO ?=
 QUICK ?=
+EPISODES ?=
+ITERATIONS ?=
+ONLY ?=
+WAIT ?=
 RRD ?= $(firstword $(sort $(wildcard results/recordings/*.rrd)))
 
-replicate: $(STAMP)  ## every notebook into results/ (QUICK=1, SEEDS="0 1", SCENARIO=name)
+replicate: $(STAMP) $(KERNEL_CONFIG)  ## every notebook into results/ (QUICK=1, SEEDS="0 1", SCENARIO=name, ONLY=, EPISODES=, ITERATIONS=, WAIT=1)
 	@$(VENV)/bin/jupyter kernelspec list 2>/dev/null | grep -q '^ *replication ' || \
 		$(PY) -m ipykernel install --sys-prefix --name replication --display-name "replication (.venv)" >/dev/null
-	$(PY) -m replication.pipeline $(if $(QUICK),--quick) $(if $(SEEDS),--seeds $(SEEDS)) $(if $(SCENARIO),--scenario $(SCENARIO))
+	exec $(PY) -m replication.pipeline $(if $(QUICK),--quick) $(if $(SEEDS),--seeds $(SEEDS)) $(if $(SCENARIO),--scenario $(SCENARIO)) $(if $(EPISODES),--episodes $(EPISODES)) $(if $(ITERATIONS),--iterations $(ITERATIONS)) $(if $(ONLY),--only $(ONLY)) $(if $(WAIT),--wait)
 
 lab: $(STAMP)  ## JupyterLab on notebooks/ (the .py notebooks open as notebooks, kernel 'replication'; replication/lab.py)
 	@$(VENV)/bin/jupyter kernelspec list 2>/dev/null | grep -q '^ *replication ' || \

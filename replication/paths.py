@@ -1,9 +1,12 @@
 """Every path the project writes or reads, from one place, relative to the repository root.
 
 The results root is ``results/`` in the repository unless the environment variable
-``REPLICATION_RESULTS`` names another directory (tests and scaled-out runs use it). The
-functions read the variable at call time, so a notebook kernel started with it set, or a
-test that sets it, sees its own tree::
+``REPLICATION_RESULTS`` names another directory (tests and scaled-out runs use it); set
+but empty, it is refused (it never falls back to the committed ``results/``). A relative
+path is taken from the current directory; the pipeline makes it absolute once, at its
+start, and hands that to its kernels (which run in ``notebooks/``), so one run writes one
+tree. The functions read the variable at call time, so a notebook kernel started with it
+set, or a test that sets it, sees its own tree::
 
     results/
       runs/<key>/          one training run: spec.json, run.json, episodes.parquet,
@@ -20,6 +23,8 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
+from replication.validation import SettingError, fail
+
 #: The repository root (the directory holding ``pyproject.toml``).
 REPO_ROOT = Path(__file__).resolve().parent.parent
 #: Environment variable that relocates the results tree.
@@ -30,9 +35,25 @@ ENVIRONMENT_LOCK = REPO_ROOT / "environment.lock"
 
 
 def results() -> Path:
-    """The results root: ``$REPLICATION_RESULTS`` if set, else ``<repo>/results``."""
-    override = os.environ.get(RESULTS_ENV, "").strip()
-    return Path(override).expanduser().resolve() if override else REPO_ROOT / "results"
+    """The results root, absolute: ``$REPLICATION_RESULTS`` if set, else ``<repo>/results``.
+
+    Raises:
+        SettingError: ``$REPLICATION_RESULTS`` is set but empty.
+    """
+    value = os.environ.get(RESULTS_ENV)
+    if value is None:
+        return REPO_ROOT / "results"
+    if not value.strip():
+        fail(SettingError, RESULTS_ENV, value, "a directory path (unset for <repo>/results)")
+    return Path(value).expanduser().resolve()
+
+
+def pin_results() -> Path:
+    """Sets ``$REPLICATION_RESULTS`` to the absolute results root (so processes started
+    in another directory write the same tree); returns it."""
+    root = results()
+    os.environ[RESULTS_ENV] = str(root)
+    return root
 
 
 def _sub(name: str, create: bool) -> Path:

@@ -11,34 +11,47 @@ notebooks' sweeps share the run cache (``results/runs``), so a rerun only comput
 changed. Timings go to ``results/pipeline.json``; the report notebook reads them.
 
 Everything is checked before the first notebook starts: the settings, the results
-directory (writable), ``REPLICATION_WORKERS`` and the Dask scheduler (contacted once, with
-a short timeout); a parameter a notebook does not declare is refused before its kernel
-starts. The executed copy is written under a temporary name and renamed when done. The
-kernel runs in its own process group, which the pipeline kills whenever a notebook ends,
-however it ends (error, Ctrl-C, SIGTERM); if the pipeline itself is killed, the kernel
-notices its parent is gone and exits, and its pool workers die with it
-(:mod:`replication.lifetime`).
+directory (writable; ``REPLICATION_RESULTS`` and ``REPLICATION_CACHE`` made absolute once,
+here, for every kernel), ``REPLICATION_WORKERS`` and the Dask scheduler (contacted once,
+with a short timeout); a parameter a notebook does not declare is refused before its
+kernel starts. The executed copy is written under a temporary name and renamed when done.
+
+One results directory holds one pipeline's outputs at a time (:class:`ResultsLock`): a
+second pipeline of the same settings and code shares the work, one of other settings or
+another code version is refused with a message naming the first (or waits: ``--wait``).
+The physics floor counts this pipeline's runs only (each records the pipeline's id).
+
+The kernel runs in its own process group, which the pipeline kills whenever a notebook
+ends, however it ends (error, Ctrl-C, SIGTERM); if the pipeline itself is killed, the
+kernel notices its parent is gone and exits, and its pool workers die with it. The
+pipeline in turn ends with whatever started it, ``make`` included
+(:func:`replication.lifetime.end_with_parent`): killed, or signalled alone.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
+import logging
 import os
+import secrets
 import signal
 import sys
 import tempfile
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from replication import files, parameters, paths, speed
+from replication import files, lifetime, parameters, paths, speed
 from replication.outputs import provenance, report
+from replication.outputs.results_lock import ResultsLock, identity
 from replication.paper import settings as paper
 from replication.runs import executors
-from replication.runs.sweep import LABEL_ENV
+from replication.runs.sweep import LABEL_ENV, PIPELINE_ENV
 from replication.validation import ParameterError, unknown
+from replication.world import jit
 
 #: The notebooks, in the order they run.
 NOTEBOOKS: tuple[str, ...] = (
@@ -173,7 +186,8 @@ def execute(
     out_dir = Path(output_dir) if output_dir is not None else paths.executed_notebooks()
     out_dir.mkdir(parents=True, exist_ok=True)
     out = out_dir / f"{name}.ipynb"
-    partial = out_dir / files.temp_name(out.name)  # papermill saves after every cell
+    held = files.Temporary(out)  # papermill saves here after every cell; locked meanwhile
+    partial = held.tmp
     previous = os.environ.get(LABEL_ENV)
     os.environ[LABEL_ENV] = name
     try:
@@ -203,7 +217,7 @@ def execute(
             _finish(partial, out)
     finally:
         kill_kernels()
-        files.remove(partial)
+        held.discard()
         if previous is None:
             os.environ.pop(LABEL_ENV, None)
         else:
@@ -240,23 +254,78 @@ def check(settings: Mapping[str, Any], only: Sequence[str] | None = None) -> lis
         unknown(ParameterError, "notebook(s)", bad, NOTEBOOKS)
     executors.workers(None)
     executors.check_scheduler()
-    results = files.ensure_writable(paths.results(), "results")
-    for sub in _OUTPUT_DIRS:
-        files.clean_stale(results / sub)
+    files.ensure_writable(paths.results(), "results")
     return names
 
 
+def pin_paths() -> Path:
+    """Makes ``$REPLICATION_RESULTS`` (and ``$REPLICATION_CACHE``, if set) absolute in this
+    process's environment, so the kernels, which run in ``notebooks/``, write and read the
+    trees this process named; returns the results root.
+
+    Raises:
+        SettingError: either is set but empty.
+    """
+    root = paths.pin_results()
+    if jit.CACHE_ENV in os.environ:
+        os.environ[jit.CACHE_ENV] = str(jit.cache_root())
+    return root
+
+
+@contextlib.contextmanager
+def _environment(values: Mapping[str, str]) -> Iterator[None]:
+    """Sets environment variables for the kernels this process starts, then restores them."""
+    before = {k: os.environ.get(k) for k in values}
+    os.environ.update(values)
+    try:
+        yield
+    finally:
+        for k, v in before.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+
+
 def run(
-    settings: Mapping[str, Any], only: Sequence[str] | None = None, stream: bool = True
+    settings: Mapping[str, Any],
+    only: Sequence[str] | None = None,
+    stream: bool = True,
+    wait: bool = False,
 ) -> dict[str, Any]:
-    """Runs the notebooks in order; returns the timing log (also ``results/pipeline.json``)."""
+    """Runs the notebooks in order; returns the timing log (also ``results/pipeline.json``).
+
+    Raises:
+        BusyError: another pipeline, of other settings or code, writes the results
+            directory (waited for if ``wait``; see :class:`ResultsLock`).
+    """
     names = check(settings, only)
+    token = secrets.token_hex(8)
+    pinned = {paths.RESULTS_ENV: str(paths.results()), PIPELINE_ENV: token}
+    if jit.CACHE_ENV in os.environ:
+        pinned[jit.CACHE_ENV] = str(jit.cache_root())
+    with _environment(pinned):
+        results = paths.results()
+        lock = ResultsLock(results, identity(settings), token)
+        lock.acquire(wait)
+        try:
+            for sub in _OUTPUT_DIRS:
+                files.clean_stale(results / sub)
+            return _run_notebooks(names, settings, stream, token)
+        finally:
+            lock.release()
+
+
+def _run_notebooks(
+    names: Sequence[str], settings: Mapping[str, Any], stream: bool, token: str
+) -> dict[str, Any]:
     t0 = time.perf_counter()
     log: dict[str, Any] = {
         "settings": dict(settings),
         "notebooks": {},
         "started_unix": time.time(),
         "results": str(paths.results()),
+        "pipeline_id": token,
     }
     # B of the physics floor, measured in this run (and again at the end: the faster counts).
     log["bare_step_us"] = speed.bare_step_us(settings["scenario"])
@@ -315,8 +384,20 @@ def _parse_seeds(values: Sequence[str]) -> list[int]:
     return out
 
 
+def _quiet_end() -> None:
+    """An interrupted pipeline ends without a traceback: its kernels are killed at once,
+    and asyncio's report of the cell left unfinished (nbclient's task) is not printed."""
+    logging.getLogger("asyncio").setLevel(logging.CRITICAL + 1)
+    kill_kernels()
+
+
 def _exit_on_signal(signum: int, _frame) -> None:
-    """SIGTERM / SIGHUP: leave through ``finally`` (the kernel's group is killed there)."""
+    """SIGTERM / SIGHUP: leave through ``finally`` (the kernel's group is killed there),
+    once: a second signal (the parent-death signal and the watchdog both send one) is
+    ignored while the pipeline ends."""
+    for sig in (signal.SIGTERM, signal.SIGHUP):
+        signal.signal(sig, signal.SIG_IGN)
+    _quiet_end()
     raise SystemExit(128 + signum)
 
 
@@ -341,6 +422,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         help=f"run only these of {', '.join(NOTEBOOKS)}",
     )
     ap.add_argument("--quiet", action="store_true", help="do not echo the notebooks' output")
+    ap.add_argument(
+        "--wait",
+        action="store_true",
+        help="wait for a pipeline of other settings or code that writes the results directory",
+    )
     args = ap.parse_args(argv)
     settings = dict(QUICK_SETTINGS if args.quick else PAPER_SETTINGS)
     if args.seeds is not None:
@@ -348,12 +434,22 @@ def main(argv: Sequence[str] | None = None) -> int:
     for k in ("scenario", "episodes", "iterations"):
         if getattr(args, k) is not None:
             settings[k] = getattr(args, k)
-    print(f"replicate: {settings} -> {paths.results()}", flush=True)
     for sig in (signal.SIGTERM, signal.SIGHUP):
         signal.signal(sig, _exit_on_signal)
+    if argv is None:  # the command line: end with whatever started it (make, killed or
+        lifetime.end_with_parent(signal.SIGTERM)  # signalled alone), cleaning up first
     t0 = time.perf_counter()
     try:
-        log = run(settings, only=args.only, stream=not args.quiet)
+        print(f"replicate: {settings} -> {paths.results()}", flush=True)
+        log = run(settings, only=args.only, stream=not args.quiet, wait=args.wait)
+    except KeyboardInterrupt:
+        _quiet_end()
+        print(
+            f"\nreplicate interrupted after {time.perf_counter() - t0:.0f} s; "
+            "the finished runs are kept: run it again to resume",
+            file=sys.stderr,
+        )
+        return 130
     except Exception as err:  # noqa: BLE001 - report where to look, then fail
         print(
             f"\nreplicate FAILED after {time.perf_counter() - t0:.0f} s: {type(err).__name__}: {err}",

@@ -18,6 +18,8 @@ from replication.analysis.stats import Interval, verdict
 from replication.outputs import provenance, report
 from replication.paper import claims as paper_claims
 from replication.paper import discrepancies, experiments, verdicts
+from replication.runs import store
+from replication.runs.code_version import CODE_VERSION
 from replication.world import scenarios
 
 CAP = 100  # fixture runs use a 100-iteration cap: the paper's rewards scale by 100/2000
@@ -367,9 +369,11 @@ def test_the_physics_floor_counts_the_runs_computed_in_this_pipeline_run(tmp_pat
     for key, t, steps in committed:  # the last one was committed before the pipeline started
         d = root / key
         d.mkdir(parents=True)
-        (d / "meta.json").write_text("{}")
-        info = {"committed_unix": t, "physics_steps": steps, "workers": 2}
-        (d / "run.json").write_text(json.dumps(info))
+        info = {"committed_unix": t, "physics_steps": steps, "workers": 2, "code": CODE_VERSION}
+        data = json.dumps(info).encode()
+        (d / "run.json").write_bytes(data)
+        meta = {"key": key, "files": {"run.json": store._checksum(data)}}  # vouches for it
+        (d / "meta.json").write_text(json.dumps({**meta, "digest": store._self_digest(meta)}))
     log = {"bare_step_us": 4.0, "started_unix": 50.0}
     fl = provenance.floor(log, wall_s=12.0, root=root)
     assert (fl["physics_steps"], fl["workers"], fl["runs"]) == (4_000_000, 2, 2)

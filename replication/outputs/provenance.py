@@ -27,6 +27,7 @@ import pandas as pd
 
 from replication import paths
 from replication.runs import executors, store
+from replication.runs.code_version import CODE_VERSION
 
 PACKAGES = (
     "mujoco",
@@ -112,17 +113,21 @@ def provenance(
 def floor(log: Mapping[str, Any], wall_s: float | None = None, root=None) -> dict | None:
     """The physics floor of the pipeline run a log describes (None without a measured B).
 
-    N sums ``physics_steps`` over the runs committed since the pipeline started; W is the
-    executors' number of workers they report (else the local default); ``wall_s``
-    defaults to the time since the pipeline started.
+    N sums ``physics_steps`` over the runs this pipeline run committed: since it started,
+    of this code version, recording its ``pipeline_id`` (a run another pipeline, or
+    another checkout, committed meanwhile is not counted; a ``run.json`` the run's
+    meta.json does not vouch for is skipped). W is the executors' number of workers they
+    report (else the local default); ``wall_s`` defaults to the time since it started.
     """
     b = log.get("bare_step_us")
     started = log.get("started_unix")
     if b is None or started is None:
         return None
-    infos = store.committed_since(float(started), root)
+    infos = store.committed_since(
+        float(started), root, code=CODE_VERSION, pipeline=log.get("pipeline_id")
+    )
     n = sum(int(i.get("physics_steps", 0)) for i in infos)
-    w = max((int(i.get("workers", 0)) for i in infos), default=0) or executors.workers(None)
+    w = max((_count(i.get("workers")) for i in infos), default=0) or executors.workers(None)
     wall = float(wall_s) if wall_s is not None else time.time() - float(started)
     f = n * float(b) * 1e-6 / w
     return {
@@ -134,6 +139,14 @@ def floor(log: Mapping[str, Any], wall_s: float | None = None, root=None) -> dic
         "wall_over_floor": wall / f if f > 0 else math.nan,
         "runs": len(infos),
     }
+
+
+def _count(value: Any) -> int:
+    """A non-negative integer a run recorded, else 0."""
+    try:
+        return max(0, int(value))
+    except (TypeError, ValueError):
+        return 0
 
 
 def floor_line(fl: Mapping[str, Any]) -> str:
