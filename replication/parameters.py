@@ -13,12 +13,20 @@ The rule is chosen by the whole name if :data:`NAMED` has it (``min_seed_count``
 the name's last ``_``-separated word (:data:`RULES`), so ``run1_gamma`` is a ``gamma`` and
 ``claim_scenarios`` a ``scenarios``.
 
-A list parameter may also be given as JSON or YAML text, which is what papermill's ``-p``
-passes (``papermill -p seeds '[0, 1]'``; ``-y 'seeds: [0, 1]'`` passes a list): :func:`check`
-returns the parsed values, and the notebooks rebind their names to them. Given the
-notebook's namespace, :func:`check` also refuses a name papermill injected that the
-notebook does not declare (a typo such as ``alpah``, which papermill would only warn about
-while the default was used).
+A list parameter may also be given as JSON text, which is what papermill's ``-p`` passes
+(``papermill -p seeds '[0, 1]'``; read with a safe YAML loader, so ``[paper, learnable]``
+works too): :func:`check` returns the parsed values, and the notebooks rebind their names
+to them. Given the notebook's namespace, :func:`check` also refuses a name papermill
+injected that the notebook does not declare (a typo such as ``alpah``, which papermill
+would only warn about while the default was used).
+
+papermill turns its parameters into Python source (the cell after ``parameters``) and the
+kernel runs it before the notebook's own check: a parameter *name* is pasted in as it is
+(``-p "x=__import__('os').system('...');y" 1``), and a YAML ``!!binary`` value of ``-y`` is
+pasted in unescaped. The ``replication`` kernel loads this module as an IPython extension
+(:func:`load_ipython_extension`; the venv's ``etc/ipython/ipython_kernel_config.py``):
+papermill's injected cell runs only if it is nothing but ``name = literal`` lines
+(:func:`injected_refusal`), else the cell is refused before any of it runs.
 """
 
 from __future__ import annotations
@@ -31,11 +39,13 @@ import yaml
 
 from replication.validation import (
     ALPHA,
+    COUNT,
     GAMMA,
     POSITIVE,
     RENDER_HEIGHT,
     RENDER_WIDTH,
     SEEDS,
+    WIDTH,
     Boolean,
     Bound,
     Choice,
@@ -47,7 +57,7 @@ from replication.validation import (
 from replication.world import scenarios
 
 _SCENARIO = Choice(scenarios.names())
-_SWITCH = Integer(lo=0)  # a count or period where 0 is off
+_SWITCH = COUNT  # a count or period where 0 is off
 
 #: The rule of each parameter name's last word: adding a kind of parameter is one line.
 RULES: dict[str, Bound] = {
@@ -67,7 +77,7 @@ RULES: dict[str, Bound] = {
     "alphas": ListOf(ALPHA),
     "gamma": GAMMA,
     "gammas": ListOf(GAMMA),
-    "hidden": ListOf(POSITIVE),
+    "hidden": ListOf(WIDTH),
     "executor": Choice(("", "local", "dask")),
 }
 #: Rules for whole names, before :data:`RULES`: a verdict needs an interval, so 2 seeds.
@@ -129,6 +139,53 @@ def injected(namespace: Mapping[str, Any]) -> list[str]:
                 if isinstance(t, ast.Name)
             ]
     return []
+
+
+def injected_refusal(source: str) -> str | None:
+    """Why papermill's injected-parameters cell ``source`` may not run, or None: it must
+    be only assignments of a Python literal (numbers, strings, lists, dicts, True, False,
+    None) to a plain name that does not start with ``_``."""
+    try:
+        tree = ast.parse(source)
+    except SyntaxError as err:
+        return f"it is not Python ({err.msg}, line {err.lineno})"
+    for node in tree.body:
+        line = ast.get_source_segment(source, node) or ""
+        if not (
+            isinstance(node, ast.Assign)
+            and len(node.targets) == 1
+            and isinstance(node.targets[0], ast.Name)
+            and not node.targets[0].id.startswith("_")
+        ):
+            return f"{line[:120]!r} is not an assignment 'name = value'"
+        try:
+            ast.literal_eval(node.value)
+        except (ValueError, TypeError, SyntaxError, MemoryError, RecursionError):
+            return f"the value of {node.targets[0].id!r} is not a literal ({line[:120]!r})"
+    return None
+
+
+def guard_injected(lines: list[str]) -> list[str]:
+    """An IPython input transformer: papermill's injected-parameters cell is refused
+    (:class:`~replication.validation.ParameterError`, before any of it runs) unless it is
+    only ``name = literal`` lines; every other cell passes unchanged."""
+    source = "".join(lines)
+    if source.startswith(_INJECTED):
+        why = injected_refusal(source)
+        if why is not None:
+            raise ParameterError(
+                f"papermill's injected parameters were refused before they ran: {why}; "
+                "pass each parameter as -p name value (a list as JSON text: -p seeds '[0, 1]'), "
+                "or run python -m replication.pipeline --only <notebook>"
+            )
+    return lines
+
+
+def load_ipython_extension(ipython) -> None:
+    """Installs :func:`guard_injected` in a kernel (IPython's extension hook)."""
+    transformers = ipython.input_transformers_cleanup
+    if guard_injected not in transformers:
+        transformers.insert(0, guard_injected)
 
 
 def check(namespace: Mapping[str, Any] | None = None, /, **params: Any) -> dict[str, Any]:

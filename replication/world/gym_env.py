@@ -170,21 +170,37 @@ class BalanceRobotEnv(gymnasium.Env):
         self._normalize = bool(normalize)
         high = np.ones_like(self._bound) if self._normalize else self._bound.copy()
         self.observation_space = spaces.Box(-high, high, dtype=np.float32)
+        self._ended: str | None = None  # "terminated" / "truncated" until the next reset
 
     # --- gymnasium API -------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict | None = None):
-        """Starts an episode; ``seed`` reseeds the initial-tilt generator."""
+        """Starts an episode; ``seed`` (an int or a numpy integer) reseeds the initial-tilt
+        generator."""
         OrNone(SEED).check("seed", seed, ReplicationError, "argument")
+        seed = None if seed is None else int(seed)  # Gymnasium's seeding takes an int only
         super().reset(seed=seed)
+        self._ended = None
         if seed is not None:
             self._env.reseed(seed)
         reading = self._env.reset_reading()
         return self._observe(reading), self._info()
 
     def step(self, action):
-        """One agent iteration: (observation, reward, terminated, truncated, info)."""
+        """One agent iteration: (observation, reward, terminated, truncated, info).
+
+        Raises:
+            gymnasium.error.ResetNeeded: the episode ended (terminated or truncated) and
+                :meth:`reset` was not called since.
+        """
+        if self._ended is not None:
+            raise gymnasium.error.ResetNeeded(
+                f"the episode {self._ended} at iteration {self._env.iteration}: "
+                "call reset() before step()"
+            )
         v = self._command(action)
         reading, out, truncated = self._env.advance(v)
+        if out or truncated:
+            self._ended = "terminated" if out else "truncated"
         return self._observe(reading), 0.0 if out else 1.0, out, truncated, self._info()
 
     def render(self):
