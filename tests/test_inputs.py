@@ -6,7 +6,11 @@ sizes within the 640 x 480 framebuffer, bools and wrong types where numbers are 
 duplicate seeds, CLI options that need a value, unknown notebook parameters,
 ``min_seed_count`` >= 2, ``REPLICATION_WORKERS``, an unreachable ``DASK_SCHEDULER``, and
 strict actions on both stepping paths and in the Gymnasium adapter -- plus their nearest
-neighbours.
+neighbours; and those of issue 20: counts the compiled loops or the physics cannot take
+(``max_iterations`` >= 2**31, a replay of 10**7 + 1, a layer of 4097...), an empty
+``REPLICATION_RESULTS``, ``REPLICATION_WORKERS='²'``, a non-tcp ``DASK_SCHEDULER`` or a
+``tls://`` one without certificates, papermill's injected code, and the Gymnasium
+adapter's numpy seed and step after the end.
 """
 
 from __future__ import annotations
@@ -14,13 +18,17 @@ from __future__ import annotations
 import os
 import re
 import socket
+import subprocess
+import sys
 import time
 import warnings
 
+import gymnasium
 import numpy as np
 import pytest
+from papermill.translators import PythonTranslator
 
-from replication import env, parameters, pipeline, train
+from replication import env, parameters, paths, pipeline, train
 from replication.agents import make_config
 from replication.runs import executors, spec, sweep
 from replication.validation import (
@@ -230,6 +238,65 @@ VALUES = {
         ParameterError,
         "'min_seed_count' is 1",
     ),
+    # issue 20: counts beyond what the loops (int64, but int32 tables) or the memory take.
+    "max_iterations=2**31": (
+        lambda: env.load("learnable", max_iterations=2**31),
+        ScenarioError,
+        "'max_iterations' is 2147483648; allowed: an integer in [1, 2147483647]",
+    ),
+    "spec iterations=2**63 (wrapped the C loop's cap)": (
+        lambda: spec.grid(
+            "qlearning", seeds=[0], scenario="learnable", episodes=5, iterations=2**63
+        ),
+        SweepError,
+        "'iterations' is 9223372036854775808",
+    ),
+    "parameter iterations=2**31": (
+        lambda: parameters.check(iterations=2**31),
+        ParameterError,
+        "an integer in [1, 2147483647]",
+    ),
+    "train episodes=2**31": (
+        lambda: train.train("qlearning", episodes=2**31),
+        ConfigError,
+        "'episodes' is 2147483648",
+    ),
+    "RunSpec episodes=2**40": (
+        lambda: spec.RunSpec.make("qlearning", "learnable", 2**40, 0),
+        SweepError,
+        "'episodes' is 1099511627776",
+    ),
+    "memory=10**7+1": (
+        lambda: make_config("dqn", memory=10**7 + 1),
+        ConfigError,
+        "'memory' is 10000001; allowed: an integer in [1, 10000000]",
+    ),
+    "hidden=(4097,)": (
+        lambda: make_config("dqn", hidden=(4097,)),
+        ConfigError,
+        "'hidden' is (4097,)",
+    ),
+    "parameter hidden=[5000]": (
+        lambda: parameters.check(run1_hidden=[5000]),
+        ParameterError,
+        "each an integer in [1, 4096]",
+    ),
+    "batch=2**31": (lambda: make_config("dqn", batch=2**31), ConfigError, "'batch' is 2147483648"),
+    "prefill=2**31": (
+        lambda: make_config("dqn", prefill=2**31),
+        ConfigError,
+        "'prefill' is 2147483648; allowed: an integer in [0, 2147483647]",
+    ),
+    "updates_per_step=2**63": (
+        lambda: make_config("dqn", updates_per_step=2**63),
+        ConfigError,
+        "'updates_per_step' is 9223372036854775808",
+    ),
+    "pitch_bins=10**5+1": (
+        lambda: make_config("qlearning", pitch_bins=10**5 + 1),
+        ConfigError,
+        "'pitch_bins' is 100001; allowed: an integer in [2, 100000]",
+    ),
     # unknown notebook parameters (papermill only warned): in the kernel's validation cell.
     "injected alpah": (
         lambda: parameters.check({"In": ["", "# Parameters\nalpah = 0.5\n"]}, alphas=[0.7]),
@@ -283,8 +350,10 @@ def test_a_notebook_namespace_declares_its_parameters_by_annotation():
 
 
 # --- environment variables ----------------------------------------------------------------
-@pytest.mark.parametrize("value", ["abc", "0", "-1", "1.5", " 2x"])
+@pytest.mark.parametrize("value", ["abc", "0", "-1", "1.5", " 2x", "²", "٣"])
 def test_bad_replication_workers_is_refused(monkeypatch, value):
+    """``'²'.isdigit()`` is True and ``int('٣')`` is 3: both refused by name, not a bare
+    ValueError or a silent 3."""
     monkeypatch.setenv(executors.WORKERS_ENV, value)
     with pytest.raises(SettingError, match=r"environment variable 'REPLICATION_WORKERS' is"):
         executors.workers(None)
@@ -303,6 +372,9 @@ def test_replication_workers_is_capped_at_the_cores(monkeypatch):
         "127.0.0.1:{port}",
         "tcp://host-without-port",
         "tcp://127.0.0.1:notaport",
+        "inproc://127.0.0.1:{port}",  # another transport: no longer left to Dask's 30 s
+        "ucx://127.0.0.1:{port}",
+        "ws://127.0.0.1:{port}",
     ],
 )
 def test_unreachable_or_malformed_dask_scheduler_fails_at_once(monkeypatch, address):
@@ -311,6 +383,23 @@ def test_unreachable_or_malformed_dask_scheduler_fails_at_once(monkeypatch, addr
     with pytest.raises(SettingError, match="environment variable 'DASK_SCHEDULER' is"):
         executors.check_scheduler()
     assert time.perf_counter() - t0 < executors.DASK_TIMEOUT_S + 1
+
+
+def test_a_tls_scheduler_without_dasks_tls_settings_fails_at_once(monkeypatch, tmp_path):
+    for name in executors.DASK_TLS_ENV:
+        monkeypatch.delenv(name, raising=False)
+    monkeypatch.setenv("DASK_CONFIG", str(tmp_path))  # no user config with certificates
+    with socket.socket() as listener:  # something answers: the settings are what fail
+        listener.bind(("127.0.0.1", 0))
+        listener.listen()
+        monkeypatch.setenv(executors.DASK_ENV, f"tls://127.0.0.1:{listener.getsockname()[1]}")
+        with pytest.raises(SettingError, match="missing: DASK_DISTRIBUTED__COMM__TLS__CA_FILE"):
+            executors.check_scheduler()
+        monkeypatch.setenv(executors.DASK_TLS_ENV[0], str(tmp_path / "no-ca.pem"))
+        monkeypatch.setenv(executors.DASK_TLS_ENV[1], str(tmp_path / "no-cert.pem"))
+        monkeypatch.setenv(executors.DASK_TLS_ENV[2], str(tmp_path / "no-key.pem"))
+        with pytest.raises(SettingError, match="readable TLS files"):
+            executors.check_scheduler()
 
 
 def test_sweep_contacts_the_scheduler_before_any_compute(monkeypatch, tmp_path):
@@ -339,6 +428,45 @@ def test_pipeline_checks_everything_before_the_first_notebook(monkeypatch, tmp_p
     with pytest.raises(SettingError, match="REPLICATION_WORKERS"):
         pipeline.run(ok)
     assert not (tmp_path / "results").exists()  # nothing written, nothing computed
+
+
+@pytest.mark.parametrize("value", ["", "  "])
+def test_an_empty_results_path_is_refused_not_the_committed_results(monkeypatch, value, capsys):
+    monkeypatch.setenv(paths.RESULTS_ENV, value)
+    with pytest.raises(SettingError, match="'REPLICATION_RESULTS' is '.*'; allowed: a directory"):
+        paths.results()
+    before = sorted(p.name for p in (paths.REPO_ROOT / "results").iterdir())
+    assert pipeline.main(["--only", "02_qlearning"]) == 1
+    err = capsys.readouterr().err
+    assert "SettingError: environment variable 'REPLICATION_RESULTS'" in err
+    assert "Traceback" not in err
+    assert sorted(p.name for p in (paths.REPO_ROOT / "results").iterdir()) == before
+
+
+def test_the_pipeline_hands_its_kernels_one_absolute_results_and_cache(monkeypatch, tmp_path):
+    """A relative path is resolved once, from where the pipeline started, for kernels that
+    run in notebooks/ (it split the tree between the repository root and notebooks/)."""
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setenv(paths.RESULTS_ENV, "rel/results")
+    monkeypatch.setenv("REPLICATION_CACHE", "rel/cache")
+    seen = {}
+
+    def execute(name, settings, stream=True, **kw):  # what a kernel in notebooks/ sees
+        code = "from replication import paths; print(paths.results())"
+        out = subprocess.run(
+            [sys.executable, "-c", code], cwd=paths.NOTEBOOKS, capture_output=True, text=True
+        )
+        seen.update(kernel=out.stdout.strip(), cache=os.environ["REPLICATION_CACHE"])
+        return tmp_path / "rel/results/notebooks" / f"{name}.ipynb"
+
+    monkeypatch.setattr(pipeline, "execute", execute)
+    monkeypatch.setattr(pipeline.speed, "bare_step_us", lambda scenario: 1.0)
+    settings = {"scenario": "learnable", "seeds": [0], "episodes": 5, "iterations": 50}
+    log = pipeline.run(settings, only=["02_qlearning"])
+    assert seen == {"kernel": str(tmp_path / "rel/results"), "cache": str(tmp_path / "rel/cache")}
+    assert log["results"] == str(tmp_path / "rel/results")
+    assert (tmp_path / "rel/results/pipeline.json").is_file()
+    assert os.environ[paths.RESULTS_ENV] == "rel/results"  # this process's own, restored
 
 
 def test_pipeline_refuses_a_parameter_the_notebook_does_not_declare(monkeypatch, tmp_path):
@@ -450,3 +578,73 @@ def test_gym_rejects_actions_outside_its_action_space(case):
         warnings.simplefilter("ignore")
         assert not e.action_space.contains(action) or isinstance(action, bool)
     e.step(e.action_space.sample())  # what the space holds still steps
+
+
+# --- the Gymnasium adapter (issue 20) -------------------------------------------------------
+def test_gym_reset_takes_a_numpy_integer_seed():
+    a = gym_env.BalanceRobotEnv("learnable")
+    b = gym_env.BalanceRobotEnv("learnable")
+    obs_a, _ = a.reset(seed=np.int64(5))
+    obs_b, _ = b.reset(seed=5)
+    np.testing.assert_array_equal(obs_a, obs_b)
+    for _ in range(3):
+        np.testing.assert_array_equal(a.step(3)[0], b.step(3)[0])
+
+
+@pytest.mark.parametrize("how", ["terminated", "truncated"])
+def test_gym_step_after_the_end_needs_a_reset(how):
+    """Gymnasium's convention: stepping an ended episode is an error, not a silent step."""
+    e = gym_env.BalanceRobotEnv("learnable", max_iterations=5 if how == "truncated" else 2000)
+    e.reset(seed=0)
+    action = 9 if how == "terminated" else 4  # full speed one way falls; near 0 holds 5
+    for _ in range(2000):
+        _, _, terminated, truncated, _ = e.step(action)
+        if terminated or truncated:
+            break
+    assert (terminated, truncated) == (how == "terminated", how == "truncated")
+    t = e.dm_env.physics.data.time
+    with pytest.raises(gymnasium.error.ResetNeeded, match=f"the episode {how} at iteration"):
+        e.step(action)
+    assert e.dm_env.physics.data.time == t  # nothing was simulated
+    e.reset(seed=1)
+    e.step(action)
+
+
+# --- papermill's injected parameters (issue 20) ---------------------------------------------
+INJECTED_ATTACKS = {
+    "code in a name": {"x=__import__('os').getpid();y": 1},
+    "a name on a line of its own": {"seeds\nimport os\nz": 1},
+    "a !!binary value": {"seeds": b'"+str(__import__("os").getpid())+"'},
+    "a dunder name": {"__builtins__": 1},
+}
+
+
+@pytest.mark.parametrize("case", sorted(INJECTED_ATTACKS))
+def test_papermills_injected_code_is_refused_before_it_runs(case):
+    source = PythonTranslator.codify(INJECTED_ATTACKS[case])  # what papermill injects
+    assert source.startswith("# Parameters\n")
+    assert parameters.injected_refusal(source) is not None
+    with pytest.raises(ParameterError, match="injected parameters were refused before they ran"):
+        parameters.guard_injected(source.splitlines(keepends=True))
+
+
+def test_papermills_plain_parameters_pass_the_guard():
+    given = {
+        "seeds": "[0, 1]",
+        "episodes": 50,
+        "alpha": 0.7,
+        "scenario": 'a "quoted" name',
+        "include_dqn": False,
+        "iterations": None,
+        "offset": -3,
+        "hidden": [20, 20],
+    }
+    source = PythonTranslator.codify(given)
+    assert parameters.injected_refusal(source) is None
+    lines = source.splitlines(keepends=True)
+    assert parameters.guard_injected(lines) == lines
+    namespace = {}
+    exec(source, namespace)  # noqa: S102 - the literal lines the guard let through
+    assert {k: namespace[k] for k in given} == given
+    other = ["x = __import__('os')\n"]  # not papermill's cell: not the guard's business
+    assert parameters.guard_injected(other) == other
