@@ -624,8 +624,12 @@ def test_make_killed_or_signalled_alone_leaves_no_process(tmp_path, sig):
         pytest.skip(why)
     results = tmp_path / "results"
     m = Make(results)
-    m.wait_for(lambda: "[02_qlearning] sweep:" in m.text, what="the sweep's first line")
-    time.sleep(2)  # the pool's workers are starting
+    if sig == "SIGKILL":  # once the pool computes
+        m.wait_for(lambda: "[02_qlearning] sweep:" in m.text, what="the sweep's first line")
+        time.sleep(2)  # the pool's workers are starting
+    else:  # once the kernel runs (the pipeline's part is the same whatever it computes)
+        kernel = lambda: any("ipykernel_launcher" in c for _, c in project_processes(m.marker))  # noqa: E731
+        m.wait_for(kernel, what="the notebook's kernel")
     os.kill(m.proc.pid, getattr(signal, sig))  # make alone: its own pid, not its group
     waited = assert_no_orphans(m.marker, within=20.0)
     assert waited < 15.0

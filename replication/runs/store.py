@@ -311,9 +311,9 @@ def load_table(specs: Sequence[RunSpec], root: str | Path | None = None) -> pd.D
     frames = []
     for spec in specs:
         ep = _loaded(spec, root, "episodes.parquet", lambda p: pd.read_parquet(_bytes(p)))
-        for name, value in reversed(list(spec.columns.items())):
-            ep.insert(0, name, [value] * len(ep))
-        frames.append(ep)
+        n = len(ep)
+        config = pd.DataFrame({k: [v] * n for k, v in spec.columns.items()}, index=ep.index)
+        frames.append(pd.concat([config, ep], axis=1))
     if not frames:
         return pd.DataFrame()
     return pd.concat(frames, ignore_index=True)
@@ -327,7 +327,7 @@ def run_info(specs: Sequence[RunSpec], root: str | Path | None = None) -> pd.Dat
         if spec.key in seen:
             continue
         seen.add(spec.key)
-        info = json.loads(_bytes(_checked_dir(spec, root) / "run.json"))
+        info = json.loads(_bytes(_checked_dir(spec, root) / "run.json").getvalue())
         rows.append({**spec.columns, **{k: v for k, v in info.items() if k != "key"}})
     return pd.DataFrame(rows)
 
