@@ -17,6 +17,7 @@ faults run together on one xdist worker (``xdist_group``).
 
 from __future__ import annotations
 
+import base64
 import json
 import os
 import re
@@ -1144,3 +1145,45 @@ def test_a_full_disk_names_the_path_and_leaves_nothing_behind(tmp_path):
     assert re.search(rf"run OSError 28 {disk}/runs/[0-9a-f]{{12}}", out)
     assert f"recording OSError 5 {disk}/rec.rrd" in out
     assert "left ['filler', 'runs']" in out  # no temporary, no run, no .rrd, no .rbl
+
+
+# --- direct papermill -----------------------------------------------------------------------
+#: What the attacks would do if their code ran: create this file in the working directory.
+_PWNED = "PWNED"
+_BINARY = base64.b64encode(f'"+str(__import__("pathlib").Path("{_PWNED}").touch())+"'.encode())
+PAPERMILL_ATTACKS = {
+    "code in a name": ["-p", f"x=__import__('pathlib').Path('{_PWNED}').touch();y", "1"],
+    "a YAML !!binary value": ["-y", f"seeds: !!binary {_BINARY.decode()}"],
+}
+
+
+@pytest.mark.parametrize("case", sorted(PAPERMILL_ATTACKS))
+def test_direct_papermill_runs_no_injected_code(tmp_path, case):
+    """The README's direct-papermill path with the ``replication`` kernel: papermill pastes
+    a parameter's name, or a ``!!binary`` value, into the cell it injects; the kernel's
+    guard refuses that cell before any of it runs."""
+    config = Path(sys.prefix) / "etc/ipython/ipython_kernel_config.py"
+    if "replication.parameters" not in (config.read_text() if config.is_file() else ""):
+        pytest.skip(f"{config} does not load the guard: run make venv")
+    nb = tmp_path / "02.ipynb"
+    jupytext = str(Path(PY).parent / "jupytext")
+    assert (
+        _run(
+            [jupytext, "--to", "ipynb", "-o", str(nb), "notebooks/02_qlearning.py"], 120
+        ).returncode
+        == 0
+    )
+    papermill = str(Path(PY).parent / "papermill")
+    args = [papermill, str(nb), str(tmp_path / "out.ipynb"), *PAPERMILL_ATTACKS[case]]
+    proc = subprocess.run(
+        args,
+        cwd=tmp_path,
+        env=_env(tmp_path / "results"),
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert proc.returncode != 0
+    assert "injected parameters were refused before they ran" in proc.stderr + proc.stdout
+    assert not (tmp_path / _PWNED).exists()  # nothing of it ran
+    assert not (tmp_path / "results" / "runs").exists()  # nor anything after it
