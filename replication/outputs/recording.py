@@ -34,6 +34,7 @@ costs tens of kilobytes.
 
 from __future__ import annotations
 
+import errno
 import math
 import re
 from collections.abc import Mapping, Sequence
@@ -219,27 +220,42 @@ class Recording:
         """Flushes and closes the file: if ``complete``, sends :meth:`blueprint` into it,
         renames the recording onto :attr:`path`, then saves the layout beside it as
         :attr:`blueprint_path`; else removes it (an interrupted recording never sits under
-        the final name, and leaves no ``.rbl`` without its ``.rrd``)."""
+        the final name, and leaves no ``.rbl`` without its ``.rrd``).
+
+        Raises:
+            OSError: naming :attr:`path` when the recording could not be written (a full
+                disk); its temporary file is removed.
+        """
         if self._closed:
             return
         self._closed = True
         try:
-            if complete:
-                bp = self.blueprint()
+            bp = self.blueprint() if complete else None
+            if bp is not None:
                 self.rec.send_blueprint(bp, make_active=True, make_default=True)
         except BaseException:
-            complete = False
+            self._end(commit=False)
             raise
-        finally:
+        self._end(commit=complete)
+        if bp is not None:
+            blueprint.save(bp, self.application_id, self.blueprint_path)
+
+    def _end(self, commit: bool) -> None:
+        """Flushes and closes the sink, then renames the recording onto its path or removes it."""
+        try:
             self.rec.flush()
             self.rec.disconnect()
-            try:
-                if complete:
-                    self._file.commit()
-            finally:
-                self._file.discard()  # no temporary left (after a commit: nothing to do)
-        if complete:
-            blueprint.save(bp, self.application_id, self.blueprint_path)
+        except RuntimeError as err:  # rerun's file writer failed (a full disk...)
+            self._file.discard()
+            why = f"the recording could not be written ({err})"
+            raise OSError(errno.EIO, why, str(self.path)) from err
+        except BaseException:
+            self._file.discard()
+            raise
+        if commit:
+            self._file.commit()
+        else:
+            self._file.discard()
 
     def _holds(self, kind: str) -> None:
         if self.curves if kind == "rollouts" else self.panels:
