@@ -264,3 +264,23 @@ def test_normalize_passes_both_checkers():
         warnings.simplefilter("error")
         gym_check_env(e, skip_render_check=True)
         sb3_check_env(e, warn=True)
+
+
+def test_registration_caps_episodes_at_the_scenarios_max_iterations():
+    """``max_episode_steps`` is the default scenario's cap (2000); the adapter truncates
+    itself at the same iteration, so the TimeLimit wrapper and the adapter agree."""
+    cap = scenarios.get(replication.GYM_SCENARIO).max_iterations
+    assert cap == 2000
+    assert gymnasium.spec(replication.GYM_ID).max_episode_steps == cap
+    wrapped = _make(actions="continuous")
+    assert wrapped.spec.max_episode_steps == cap
+    assert gym_env.BalanceRobotEnv().scenario.name == replication.GYM_SCENARIO  # the default
+    bare = gym_env.BalanceRobotEnv(actions="continuous")
+    for e in (wrapped, bare):  # a P controller holds the learnable robot to the cap
+        obs, _ = e.reset(seed=1)
+        steps, terminated, truncated = 0, False, False
+        while not (terminated or truncated or steps > cap):
+            obs, reward, terminated, truncated, info = e.step(np.array([10 * obs[0]], np.float32))
+            steps += 1
+        assert (steps, reward, terminated, truncated) == (cap, 1.0, False, True)
+        assert info["iteration"] == cap
