@@ -28,7 +28,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("runs",),
     ("analysis",),
     ("paper", "parameters"),
-    ("outputs", "figures", "recording", "viewer", "pipeline", "lab", "__init__"),
+    ("outputs", "figures", "recording", "viewer", "pipeline", "lab", "cli", "__main__", "__init__"),
 )
 #: Function-local imports allowed: optional or heavy dependencies only.
 LOCAL_IMPORTS = {
