@@ -46,7 +46,7 @@ written_maximum_iterations: int = 200  # the maximum the paper writes for Q-lear
 from replication import figures, files, parameters, paths, recording
 from replication.analysis import measures
 from replication.paper import experiments, settings
-from replication.runs import sweep
+from replication.runs import sweep, trained
 
 globals().update(parameters.check(globals()))  # the declared parameters, checked; list texts parsed
 setting = settings.FIG4_QLEARNING.but(alphas=tuple(alphas), gamma=gamma)
@@ -59,6 +59,15 @@ specs = experiments.specs(setting, scenario, seeds, episodes, iterations)
 table = sweep.run_sweep(specs)
 files.write_table(table, paths.data() / "02_qlearning_episodes.parquet")
 measures.run_summary(table)
+
+# %% [markdown]
+# ## The trained agents that ship: α 0.7 and 0.8, one per seed, into `results/trained/`
+# (`from replication.agents import load_trained; load_trained("qlearning-a0.7", seed=0)`)
+
+# %%
+for spec in specs:
+    if spec.agent.alpha in (0.7, 0.8):
+        trained.save_trained(f"qlearning-a{spec.agent.alpha:g}", spec)
 
 # %% [markdown]
 # ## Fig. 4 — Rewards for different α, as run and with the authors' moving average

@@ -52,7 +52,7 @@ import pandas as pd
 from replication import agents, figures, files, parameters, paths, recording
 from replication.analysis import measures
 from replication.paper import experiments, settings
-from replication.runs import sweep
+from replication.runs import sweep, trained
 
 globals().update(parameters.check(globals()))  # the declared parameters, checked; list texts parsed
 runs = {
@@ -85,6 +85,17 @@ tables = {name: sweep.run_sweep(specs[name]) for name in runs}
 for name, table in tables.items():
     files.write_table(table, paths.data() / f"03_dqn_{name}_episodes.parquet")
 measures.run_summary(pd.concat(tables.values(), ignore_index=True))
+
+# %% [markdown]
+# ## The trained agents that ship, one per seed, into `results/trained/`: run 1 at α 0.65
+# (the curve Fig. 6 singles out) and run 2 at α 0.7 (the authors' notebook's)
+
+# %%
+shipped = {"dqn-2x20": ("run1", 0.65), "dqn-2x40": ("run2", 0.7)}
+for name, (run, alpha) in shipped.items():
+    for spec in specs[run]:
+        if spec.agent.alpha == alpha:
+            trained.save_trained(name, spec)
 
 # %% [markdown]
 # ## Fig. 6 — three α with γ 0.999 (run 1); Fig. 7 — the new architecture (run 2)

@@ -49,6 +49,8 @@ OUTPUTS = {
         "data/02_qlearning_capped_episodes.parquet",
         "recordings/02_qlearning.rrd",
         "recordings/02_qlearning.rbl",  # its blueprint
+        "trained/qlearning-a0.7/seed-0/state.npz",  # the agents that ship
+        "trained/qlearning-a0.8/seed-0/config.json",
     ],
     "03_dqn": [
         *_fig("fig5_dqn_architecture"),
@@ -58,6 +60,8 @@ OUTPUTS = {
         "data/03_dqn_run1_episodes.parquet",
         "recordings/03_dqn.rrd",
         "recordings/03_dqn.rbl",  # its blueprint
+        "trained/dqn-2x20/seed-0/state.pt",  # the agents that ship
+        "trained/dqn-2x40/seed-0/config.json",
     ],
     "04_controllers": [
         *_fig("fig8_controllers", seeds=True),
