@@ -41,6 +41,7 @@ from replication.learners.qlearning import (
     QLearningAgent,
     QLearningConfig,
 )
+from replication.learners.trained import load_trained as load_trained
 from replication.validation import Choice as _Choice
 from replication.validation import ConfigError, check_names
 from replication.world.task import PAPER_ACTIONS

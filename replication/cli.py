@@ -39,10 +39,9 @@ import pandas as pd
 import yaml
 
 from replication import env, files, rollout, train
-from replication.agents import AGENTS, make_config
+from replication.agents import AGENTS, load_trained, make_config
 from replication.analysis import measures
 from replication.learners import trained
-from replication.learners.trained import load_trained
 from replication.runs.spec import RunSpec
 from replication.validation import (
     POSITIVE,

@@ -10,7 +10,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from replication import env, files, rollout, train
+from replication import agents, env, files, rollout, train
 from replication.learners import trained
 from replication.learners.trained import TrainedAgentError, load_trained
 from replication.runs import store, sweep
@@ -85,6 +85,10 @@ def test_the_state_is_the_stores_bytes_and_config_json_says_what_it_is(shipped):
     assert trained.names(root) == ["dqn-8x8", "qlearning-a0.7"] and trained.seeds(
         "dqn-8x8", root
     ) == [3]
+
+
+def test_agents_re_exports_the_loader():
+    assert agents.load_trained is load_trained
 
 
 def test_a_name_or_seed_that_is_not_there_is_refused_naming_what_is(shipped):

@@ -40,7 +40,7 @@ CODE_MODULES: tuple[str, ...] = (
     "train",
 )
 #: Package modules imported by :data:`CODE_MODULES` that cannot change a run's numbers.
-NUMBER_NEUTRAL: tuple[str, ...] = ("validation", "files")
+NUMBER_NEUTRAL: tuple[str, ...] = ("validation", "files", "learners.trained")
 #: Keyword arguments whose string values are prose (a scenario's one-line description).
 PROSE_KEYWORDS: frozenset[str] = frozenset({"description"})
 
