@@ -106,3 +106,10 @@ check-viewer: $(STAMP)  ## optional: screenshot the web viewer on RRD in headles
 		$$SUDO apt-get update -qq && \
 		DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -qq chromium; }
 	$(PY) tools/check_viewer.py $(RRD) --out $(CHECK_VIEWER_PNG)
+
+# The authors' DQN beside SB3 DQN and PPO, over seeds (docs/peers.md states what it measured).
+PEERS_SCENARIO ?= learnable
+PEERS_SEEDS ?= 0 1 2 3 4
+.PHONY: peers
+peers: $(STAMP)  ## the authors' DQN vs SB3 DQN and PPO over seeds -> docs/peers/<scenario>.{json,csv,md} (PEERS_SCENARIO=, PEERS_SEEDS=)
+	$(PY) examples/peers.py --scenario $(PEERS_SCENARIO) --seeds $(PEERS_SEEDS) --jobs 2 --out docs/peers

@@ -4,7 +4,11 @@ import importlib.util
 import json
 from pathlib import Path
 
+import pandas as pd
 import pytest
+
+from replication import env, rollout, train
+from replication.world import scenarios
 
 EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "ppo_balance.py"
 
@@ -34,3 +38,49 @@ def test_tiny_ppo_command_line_writes_one_record_per_seed(ppo_balance, tmp_path,
     assert all(not r["normalize"] and len(r["greedy_lengths"]) == 1 for r in records)
     printed = capsys.readouterr().out.splitlines()
     assert len(printed) == 2 and printed[0].startswith("seed 0: greedy episode lengths [")
+
+
+PEERS = EXAMPLE.with_name("peers.py")
+
+
+def test_tiny_peer_comparison_writes_one_record_per_learner_and_seed(tmp_path, capsys):
+    spec = importlib.util.spec_from_file_location("peers", PEERS)
+    peers = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(peers)
+    argv = ["--seeds", "0", "--steps", "64", "--dqn-episodes", "4", "--episodes", "2"]
+    assert peers.main([*argv, "--iterations", "20", "--out", str(tmp_path)]) == 0
+    body = json.loads((tmp_path / "learnable.json").read_text())
+    records = {r["learner"]: r for r in body["records"]}
+    assert list(records) == list(peers.LEARNERS) and body["learners"].keys() == records.keys()
+    for r in records.values():
+        assert len(r["greedy_lengths"]) == 2 and all(0 <= n <= 20 for n in r["greedy_lengths"])
+        assert r["full"] == sum(n == 20 for n in r["greedy_lengths"])
+    # the authors' DQN: its pre-fill (1000 steps) alone passes the 64-step budget, so the
+    # budget run is its first episode; SB3 trains at least the budget
+    assert records["authors-dqn-budget"]["train_episodes"] == 1
+    assert records["authors-dqn"]["train_episodes"] == 4
+    assert all(records[n]["train_steps"] >= 64 for n in peers.SB3)
+    csv = pd.read_csv(tmp_path / "learnable.csv")
+    assert len(csv) == 2 * len(peers.LEARNERS) and set(csv["tilt_seed"]) == {10_000, 10_001}
+    table = (tmp_path / "learnable.md").read_text().splitlines()
+    assert len(table) == 2 + len(peers.LEARNERS) and table[2].startswith("| authors-dqn |")
+    assert len(capsys.readouterr().out.splitlines()) == len(peers.LEARNERS) + len(table)
+
+
+def test_peer_greedy_episodes_through_the_adapter_are_the_rollouts(tmp_path):
+    """A greedy policy of the package (here a Q table), evaluated through the Gymnasium
+    adapter as SB3's learners are, holds as long as :func:`replication.rollout.rollout`
+    says from the same tilts."""
+    spec = importlib.util.spec_from_file_location("peers", PEERS)
+    peers = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(peers)
+    sc = scenarios.get("learnable", max_iterations=300)
+    policy = train.train("qlearning", sc, 5, 0).policy()
+    through = peers.greedy_lengths(
+        peers.policy_action(policy), peers.make_env("learnable", 300, False, False), 3
+    )
+    direct = [
+        int(rollout.rollout(env.load(sc), policy, seed=peers.EVAL_SEED + k)["reward"].sum())
+        for k in range(3)
+    ]
+    assert through == direct and len(set(direct)) > 1
