@@ -54,6 +54,8 @@ OUTPUTS = {
         "recordings/02_qlearning_learning_curves.rrd",
         "recordings/02_qlearning_learning_curves.rbl",
         "videos/qlearning_alpha_0.7_gazebo_seed0.mp4",  # the first alpha's greedy policy
+        "trained/qlearning-a0.7/seed-0/state.npz",  # the agents that ship
+        "trained/qlearning-a0.8/seed-0/config.json",
     ],
     "03_dqn": [
         *_fig("fig5_dqn_architecture"),
@@ -68,6 +70,8 @@ OUTPUTS = {
         "recordings/03_dqn_learning_curves.rbl",
         "videos/dqn_20x20_gamma_0.999_alpha_0.65_gazebo_seed0.mp4",  # each network's
         "videos/dqn_40x40_gamma_0.9_alpha_0.7_gazebo_seed0.mp4",
+        "trained/dqn-2x20/seed-0/state.pt",  # the agents that ship
+        "trained/dqn-2x40/seed-0/config.json",
     ],
     "04_controllers": [
         *_fig("fig8_controllers", seeds=True),
