@@ -81,6 +81,24 @@ def match_section(data: ReportData) -> list[str]:
     return out
 
 
+def _rate_table(
+    frame: pd.DataFrame, columns: dict[str, str], count: tuple[str, str]
+) -> pd.DataFrame:
+    """A table of shares of seeds per variant: ``columns`` (shown name: column), then
+    ``count`` (shown name, column of the count) as "k of n", the rate and its Wilson interval."""
+    shown, counted = count
+    return pd.DataFrame(
+        {
+            "variant": frame["variant"],
+            **{name: frame[col] for name, col in columns.items()},
+            shown: [share(k, n) for k, n in zip(frame[counted], frame["seeds"], strict=True)],
+            "probability": frame["rate"],
+            "Wilson low": frame["wilson_lo"],
+            "Wilson high": frame["wilson_hi"],
+        }
+    )
+
+
 def joint_section(data: ReportData) -> list[str]:
     """How often a seed's whole early log is like the authors', per recipe and world."""
     j = data.joint
@@ -98,16 +116,7 @@ def joint_section(data: ReportData) -> list[str]:
         "The share of such seeds, with its Wilson 95 % interval, is the probability of a log like",
         "theirs in that world.",
     )
-    shown = pd.DataFrame(
-        {
-            "variant": j["variant"],
-            "recipe": j["recipe"],
-            "like the authors'": [share(k, n) for k, n in zip(j["like"], j["seeds"], strict=True)],
-            "probability": j["rate"],
-            "Wilson low": j["wilson_lo"],
-            "Wilson high": j["wilson_hi"],
-        }
-    )
+    shown = _rate_table(j, {"recipe": "recipe"}, ("like the authors'", "like"))
     return [*out, table(shown), ""]
 
 
@@ -123,17 +132,7 @@ def rates_section(data: ReportData) -> list[str]:
         "world does what the paper says. Early claims from 200-episode runs of every variant;",
         "full-length ones from 1500-episode runs of the primary scenario only (see `episodes`).",
     )
-    shown = pd.DataFrame(
-        {
-            "variant": r["variant"],
-            "#": r["id"],
-            "episodes": r["episodes"],
-            "satisfy": [share(k, n) for k, n in zip(r["satisfy"], r["seeds"], strict=True)],
-            "probability": r["rate"],
-            "Wilson low": r["wilson_lo"],
-            "Wilson high": r["wilson_hi"],
-        }
-    )
+    shown = _rate_table(r, {"#": "id", "episodes": "episodes"}, ("satisfy", "satisfy"))
     return [*out, table(shown), ""]
 
 
