@@ -446,3 +446,20 @@ def test_the_pipeline_finishes_the_reports_floor_line_when_it_ran_the_report(tmp
     assert ran == [pipeline.REPORT_NOTEBOOK] and len(finished) == 1
     pipeline.run(pipeline.PAPER_SETTINGS, only=[pipeline.NOTEBOOKS[0]])
     assert len(finished) == 1  # without the report there is no line to finish
+
+
+def test_the_shares_of_seeds_read_k_over_n_with_their_interval():
+    from replication.outputs.report import evidence
+
+    base = {"variant": ["gazebo"], "seeds": [30], "rate": [0.1], "wilson_lo": [0.0346]}
+    joint = pd.DataFrame({**base, "recipe": ["2x40"], "like": [3], "wilson_hi": [0.256]})
+    rates = pd.DataFrame({**base, "id": ["D2"], "episodes": [200], "satisfy": [3]})
+    rates["wilson_hi"] = 0.256
+    data = _data(pd.DataFrame(), joint=joint, rates=rates)
+    j = "\n".join(evidence.joint_section(data))
+    r = "\n".join(evidence.rates_section(data))
+    for text, first in ((j, "| gazebo | 2x40 | 3/30 |"), (r, "| gazebo | D2 | 200 | 3/30 |")):
+        row = next(line for line in text.splitlines() if line.startswith("| gazebo"))
+        assert row.startswith(first), row
+        assert "0.1" in row and "0.0346" in row and "0.256" in row
+    assert evidence.joint_section(_data(pd.DataFrame())) == []
