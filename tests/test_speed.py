@@ -62,6 +62,8 @@ def test_every_physics_step_of_a_training_run_is_recorded():
     assert int(STATE_SPEC) > 0
 
 
-def test_bare_step_timing_is_a_few_microseconds():
+def test_bare_step_time_is_per_step_and_in_microseconds():
+    """A units check, not a speed claim: one MuJoCo step of this model cannot take 0.1 µs
+    (per-call cost alone is more) nor 1 ms (that would be seconds, or the total)."""
     b = speed.bare_step_us("learnable", steps=3000, rounds=1)
     assert 0.1 < b < 1000.0
