@@ -106,3 +106,17 @@ def test_greedy_policies_have_the_controllers_call_shape():
         v = pol(e)
         assert v in (-200.0, -100.0, -50.0, -25.0, -10.0, 10.0, 25.0, 50.0, 100.0, 200.0)
         assert pol.q_values(e).shape == (10,)
+
+
+@pytest.mark.parametrize(
+    "kind, fields", [("qlearning", {}), ("dqn", {"hidden": (8, 8), "prefill": 50})]
+)
+def test_a_short_run_is_the_prefix_of_the_long_run_of_its_seed(kind, fields):
+    """Nothing in a run depends on how many episodes follow (exploration decays per
+    episode, the generators are drawn in order): the 12-episode run is the first 12
+    episodes of the 30-episode run, bit for bit (the 200- and 1500-episode runs, small)."""
+    sc = scenarios.get("gazebo", max_iterations=300)
+    short = train.train(kind, sc, 12, 3, **fields).table.drop(columns="wall_time_s")
+    long = train.train(kind, sc, 30, 3, **fields).table.drop(columns="wall_time_s")
+    assert len(long) == 30 and long["length"].iloc[12:].sum() > 0
+    pd.testing.assert_frame_equal(short, long.iloc[:12].reset_index(drop=True), check_exact=True)
