@@ -2,7 +2,8 @@
 
 Each ```python block of README.md is saved as a file and run with ``python file.py`` --
 no ``if __name__ == "__main__":`` guard, as snippets have none -- in a scratch directory
-with a scratch ``REPLICATION_RESULTS``. The sweep snippet starts a process pool: its
+with a scratch ``REPLICATION_RESULTS`` (holding a copy of the committed ``results/trained``
+for a snippet that loads the agents that ship). The sweep snippet starts a process pool: its
 workers must not run the script again (it hung: the workers re-ran the sweep and waited
 for the parent's runs). The snippets are kept small (a few seconds of training) for it.
 """
@@ -11,6 +12,7 @@ from __future__ import annotations
 
 import os
 import re
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -36,6 +38,10 @@ def test_the_readme_has_python_snippets():
 def test_a_readme_snippet_runs_as_a_script(tmp_path, index):
     script = tmp_path / f"snippet_{index}.py"
     script.write_text(snippets()[index])
+    if "load_trained" in snippets()[index]:  # the agents that ship: a copy of results/trained
+        shipped = REPO / "results" / "trained"
+        assert shipped.is_dir(), f"{shipped} is missing: make replicate ships the trained agents"
+        shutil.copytree(shipped, tmp_path / "results" / "trained")
     env = dict(os.environ, REPLICATION_RESULTS=str(tmp_path / "results"), REPLICATION_WORKERS="2")
     proc = subprocess.run(
         [sys.executable, str(script)],
