@@ -69,6 +69,9 @@ RULES: dict[str, Bound] = {
     "gammas": ListOf(GAMMA),
     "hidden": ListOf(POSITIVE),
     "executor": Choice(("", "local", "dask")),
+    "population": _SWITCH,  # ABC-SMC particles (0: the pipeline's budget)
+    "generations": _SWITCH,  # ABC-SMC generations (0: the budget's)
+    "draws": _SWITCH,  # posterior-predictive draws (0: the budget's)
 }
 #: Rules for whole names, before :data:`RULES`: a verdict needs an interval, so 2 seeds.
 NAMED: dict[str, Bound] = {

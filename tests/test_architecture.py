@@ -33,6 +33,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
 LOCAL_IMPORTS = {
     "__init__": {"gymnasium"},
     "pipeline": {"jupytext", "papermill", "jupyter_client.kernelspec", "jupyter_client.manager"},
+    "paper.abc_sampling": {"dask.distributed"},
     "runs.executors": {"dask.distributed"},
     "world.jit": {"numba", "llvmlite", "llvmlite.binding"},
 }

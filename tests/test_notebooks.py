@@ -23,6 +23,8 @@ from replication.world import scenarios
 pytestmark = pytest.mark.xdist_group("notebooks")
 
 TINY = {"scenario": "gazebo", "seeds": [0], "episodes": 3, "iterations": 100}
+#: The notebooks under test: the pipeline's, and one written for it that it does not list yet.
+NOTEBOOKS = tuple(dict.fromkeys((*pipeline.NOTEBOOKS, "08_inference")))
 REQUIRED = ("scenario", "seeds", "episodes", "iterations")
 
 
@@ -92,6 +94,14 @@ OUTPUTS = {
         "recordings/learning_curves.rrd",
         "recordings/learning_curves.rbl",
     ],
+    "08_inference": [
+        *_fig("fig_posterior"),
+        *_fig("fig_posterior_predictive"),
+        "data/08_posterior.parquet",
+        "data/08_posterior_summary.csv",
+        "data/08_predictive.csv",
+        "data/08_abc_generations.csv",
+    ],
 }
 
 
@@ -114,7 +124,7 @@ def _cells(name: str):
 
 
 # --- static checks: thin notebooks -----------------------------------------------------------
-@pytest.mark.parametrize("name", pipeline.NOTEBOOKS)
+@pytest.mark.parametrize("name", NOTEBOOKS)
 def test_notebook_is_thin(name):
     cells = _cells(name)
     tagged = [c for c in cells if "parameters" in c.metadata.get("tags", [])]
@@ -149,7 +159,7 @@ def _defaults(name: str) -> dict:
 def test_notebook_defaults_are_the_papers_settings():
     """The parameters cells repeat the settings as literals (papermill needs them): the
     same values as :mod:`replication.paper.settings`, the one definition."""
-    for name in pipeline.NOTEBOOKS:
+    for name in NOTEBOOKS:
         d = _defaults(name)
         assert d["episodes"] == settings.EPISODES and d["iterations"] == settings.ITERATIONS
     q = _defaults("02_qlearning")
@@ -162,7 +172,7 @@ def test_notebook_defaults_are_the_papers_settings():
 
 
 # --- execution -------------------------------------------------------------------------------
-@pytest.mark.parametrize("name", pipeline.NOTEBOOKS)
+@pytest.mark.parametrize("name", NOTEBOOKS)
 def test_notebook_executes_and_writes_its_outputs(name, results):
     out = pipeline.execute(name, TINY, stream=False, timeout=600)
     assert out == results / "notebooks" / f"{name}.ipynb"
@@ -232,6 +242,21 @@ def test_notebook_executes_and_writes_its_outputs(name, results):
         assert "## Match to the authors' output" in body
         claims = pd.read_csv(results / "data/07_claims.csv")
         assert set(claims["verdict"]) == {"inconclusive"}  # one seed decides nothing
+    if name == "08_inference":
+        from replication.paper import inference  # imports pyabc: only here
+
+        post = pd.read_parquet(results / "data/08_posterior.parquet")
+        assert list(post.columns) == [*inference.PARAMETERS, "weight"]
+        assert len(post) == inference.QUICK.population  # TINY's 3 episodes: the QUICK budget
+        assert post["weight"].sum() == pytest.approx(1.0)
+        summary = pd.read_csv(results / "data/08_posterior_summary.csv")
+        assert list(summary["parameter"]) == list(inference.PARAMETERS)
+        assert (summary["ci_lo"] <= summary["median"]).all()
+        assert (summary["median"] <= summary["ci_hi"]).all()
+        pred = pd.read_csv(results / "data/08_predictive.csv")
+        assert set(pred["statistic"]) == set(inference.STATISTICS)
+        assert (pred["draws"] <= inference.QUICK.draws).all()
+        assert pred["percentile"].between(0, 100).all()
 
 
 @pytest.mark.parametrize(
