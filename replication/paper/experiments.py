@@ -4,7 +4,7 @@ Each figure's runs are built here from its :mod:`~replication.paper.settings` re
 notebook and the report ask for the same runs (the same keys) and the second finds them in
 the store. Fig. 8's rollouts (the classical controllers of the authors' earlier paper
 beside a model-based LQR and the trained DQN) are written by notebook 04 to
-:func:`rollouts_path` for each scenario it is given; the report (notebook 06) reads them
+:func:`rollouts_path` for each scenario it is given; the report (notebook 07) reads them
 back with :func:`fig8_rollouts` and computes only what is missing.
 """
 
@@ -170,12 +170,15 @@ def run_scenarios(
     iterations: int | None,
     bases: Sequence[str] = ("gazebo", "learnable"),
     learners: Mapping[str, tuple[str, dict[str, Any]]] | None = None,
+    compute: bool = True,
     **sweep_kwargs,
 ) -> pd.DataFrame:
     """Notebook 05's runs: the tidy table with ``learner`` and ``variant`` columns first
-    (``learners``: only these, else :func:`scenario_specs`' choice)."""
+    (``learners``: only these, else :func:`scenario_specs`' choice); ``compute=False``
+    reads them from the store and computes none (a missing run is an error)."""
     triples = scenario_specs(names, seeds, episodes, iterations, learners, bases)
-    done = run_sweep([s for s, _, _ in triples], **sweep_kwargs)
+    specs_ = [s for s, _, _ in triples]
+    done = run_sweep(specs_, **sweep_kwargs) if compute else store.load_table(specs_)
     frames = []
     for spec, learner, variant in triples:  # one run may serve two variants: copy its rows
         t = done[done["key"] == spec.key].reset_index(drop=True)
@@ -193,7 +196,7 @@ def controller_policies(e: env_mod.BalanceEnvironment, model_lqr: bool = True) -
     policies = [controllers.PID(), controllers.FuzzyP(), controllers.AuthorsLQR()]
     if model_lqr:
         try:
-            policies.append(controllers.ModelLQR(e))
+            policies.append(model_lqr.ModelLQR(e))
         except (ValueError, RuntimeError, ArithmeticError, np.linalg.LinAlgError) as err:
             warnings.warn(f"model LQR unavailable in {e.scenario.name}: {err}", stacklevel=2)
     return policies
