@@ -56,8 +56,8 @@ draws: int = 0  # posterior draws simulated for the predictive (0: the budget's)
 # %%
 import pandas as pd
 
-from replication import figures, files, parameters, paths
-from replication.outputs import inference_figures
+from replication import files, parameters, paths
+from replication.outputs import figures
 from replication.paper import inference, posterior
 
 globals().update(parameters.check(globals()))  # the declared parameters, checked; list texts parsed
@@ -110,11 +110,11 @@ predictive
 
 # %%
 units = {u.name: u.unit for u in inference.UNKNOWNS}
-fig, data = inference_figures.posterior_pairs(
-    post.particles, post.priors, units, inference.registered(scenario), posterior.CHECKS
+fig, data = figures.posterior_pairs(
+    post.particles, post.priors, units, inference.registered(scenario), posterior.CHECKS, scenario
 )
 figures.show(fig, "fig_posterior", data)
 
 # %%
-fig, data = inference_figures.predictive_panels(values, predictive)
+fig, data = figures.predictive_panels(values, predictive, scenario)
 figures.show(fig, "fig_posterior_predictive", data)

@@ -12,7 +12,9 @@ kind; the functions the notebooks call are importable from here
 * :mod:`.robot` -- Fig. 2 :func:`robot_render`;
 * :mod:`.responses` -- Fig. 8 :func:`pitch_response`;
 * :mod:`.authors` -- the authors' pre-fill walk and episode log beside a scenario's;
-* :mod:`.evidence` -- the log's fingerprints per seed and variant beside the authors'.
+* :mod:`.evidence` -- the log's fingerprints per seed and variant beside the authors';
+* :mod:`.inference` -- the world's unknowns inferred: :func:`posterior_pairs` and
+  :func:`predictive_panels`.
 
 The statistics are :mod:`replication.analysis.curves`'.
 """
@@ -26,6 +28,7 @@ from replication.outputs.figures.diagrams import (
     model_block_diagram,
 )
 from replication.outputs.figures.evidence import log_fingerprints_by_variant
+from replication.outputs.figures.inference import posterior_pairs, predictive_panels
 from replication.outputs.figures.responses import pitch_response
 from replication.outputs.figures.robot import robot_render
 from replication.outputs.figures.style import FigureError, save, show
@@ -40,6 +43,8 @@ __all__ = [
     "log_fingerprints_by_variant",
     "model_block_diagram",
     "pitch_response",
+    "posterior_pairs",
+    "predictive_panels",
     "prefill_traces",
     "rewards_grid",
     "rewards_vs_episodes",

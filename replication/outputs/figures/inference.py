@@ -9,7 +9,8 @@
   first: the simulated draws as a histogram, the authors' value as a line, and their
   percentile among the draws.
 
-Both return ``(figure, data)`` for :func:`replication.figures.show` (PNG, PDF and the
+Both name their scenario in the title and the data, and return ``(figure, data)`` for
+:func:`replication.outputs.figures.show` (PNG, PDF and the
 plotted data as CSV beside them).
 """
 
@@ -23,7 +24,7 @@ import numpy as np
 import pandas as pd
 import seaborn as sns
 
-from replication import figures
+from replication.outputs.figures import style
 
 #: Colours: the posterior, the registered world's value, the check value, the authors'.
 POSTERIOR, REGISTERED, CHECK, AUTHORS = "#4c72b0", "#55a868", "#c44e52", "#c44e52"
@@ -39,6 +40,7 @@ def posterior_pairs(
     units: Mapping[str, str],
     registered: Mapping[str, float],
     checks: Mapping[str, float],
+    scenario: str = "gazebo",
 ) -> tuple[plt.Figure, pd.DataFrame]:
     """The pair plot of a weighted posterior (module docstring).
 
@@ -48,8 +50,9 @@ def posterior_pairs(
         units: parameter -> unit ('' for none).
         registered: parameter -> the registered scenario's value (NaN: none).
         checks: parameter -> a value its interval is checked against.
+        scenario: the world whose unknowns were inferred (in the title and the data).
     """
-    figures.setup()
+    style.setup()
     names = list(priors)
     n = len(names)
     w = particles["weight"].to_numpy(dtype=float)
@@ -91,9 +94,12 @@ def posterior_pairs(
         for p, v in checks.items()
     ]
     fig.legend(handles=handles, loc="upper right", fontsize=8, frameon=True)
-    fig.suptitle("The world's unknowns: ABC-SMC posterior (axes span the priors)", y=0.995)
+    fig.suptitle(
+        style.title("The world's unknowns: ABC-SMC posterior (axes span the priors)", scenario),
+        y=0.995,
+    )
     fig.tight_layout()
-    return fig, particles.copy()
+    return fig, particles.assign(scenario=scenario)
 
 
 def _mark(ax: plt.Axes, registered, check, direction: str) -> None:
@@ -105,15 +111,18 @@ def _mark(ax: plt.Axes, registered, check, direction: str) -> None:
         line(check, color=CHECK, ls=":", lw=1.4)
 
 
-def predictive_panels(values: pd.DataFrame, table: pd.DataFrame) -> tuple[plt.Figure, pd.DataFrame]:
+def predictive_panels(
+    values: pd.DataFrame, table: pd.DataFrame, scenario: str = "gazebo"
+) -> tuple[plt.Figure, pd.DataFrame]:
     """The posterior predictive of every statistic of ``table`` (module docstring).
 
     Args:
         values: one row per posterior draw, a column per statistic.
         table: :func:`replication.paper.posterior.predictive`'s: ``statistic``, ``kind``,
             ``authors``, ``percentile``, one row per statistic.
+        scenario: the world simulated (in the title and the data).
     """
-    figures.setup()
+    style.setup()
     rows = pd.concat([table[table["kind"] == "held-out"], table[table["kind"] != "held-out"]])
     n = len(rows)
     cols = 4
@@ -138,7 +147,11 @@ def predictive_panels(values: pd.DataFrame, table: pd.DataFrame) -> tuple[plt.Fi
     for ax in axes.flat[n:]:
         ax.set_axis_off()
     fig.suptitle(
-        "Posterior predictive: each statistic over posterior draws (red: the authors')", y=1.0
+        style.title(
+            "Posterior predictive: each statistic over posterior draws (red: the authors')",
+            scenario,
+        ),
+        y=1.0,
     )
     fig.tight_layout()
-    return fig, rows.reset_index(drop=True)
+    return fig, rows.reset_index(drop=True).assign(scenario=scenario)
