@@ -84,7 +84,9 @@ pd.DataFrame(
 # ## Compute: ABC-SMC on the in-sample statistics
 
 # %%
-post = inference.run(plan.population, plan.generations, seed=seeds[0], base=scenario)
+post = inference.run(
+    plan.population, plan.generations, seed=seeds[0], base=scenario, failures=plan.failures
+)
 files.write_table(post.particles, paths.data() / "08_posterior.parquet")
 files.write_table(post.generations, paths.data() / "08_abc_generations.csv")
 post.generations
@@ -101,7 +103,7 @@ summary
 # ## The posterior predictive: the authors' percentile among simulated draws
 
 # %%
-predictive, values = posterior.predictive(post, plan.draws, seed=seeds[0])
+predictive, values = posterior.predictive(post, plan.draws, seed=seeds[0], failures=plan.failures)
 files.write_table(predictive, paths.data() / "08_predictive.csv")
 predictive
 

@@ -48,6 +48,7 @@ NOTEBOOKS: tuple[str, ...] = (
     "04_controllers",
     "05_scenarios",
     "06_authors_world",
+    "08_inference",  # before the report, which reads its posterior
     "07_report",
 )
 #: The notebook that writes REPORT.md (its floor line is finished once the pipeline ends).

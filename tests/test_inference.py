@@ -12,8 +12,8 @@ import pyabc
 import pytest
 
 from replication import evidence
-from replication.outputs import inference_figures
-from replication.paper import abc_sampling, inference, posterior
+from replication.outputs.figures import inference as inference_figures
+from replication.paper import abc_sampling, inference, latency, posterior
 from replication.paper.inference import InferenceError, Posterior
 from replication.world import scenarios
 
@@ -33,8 +33,8 @@ FAILURES = 3
 # --- the latency model ----------------------------------------------------------------
 def test_latency_histogram_of_a_constant_latency():
     """L = 1.7 ms always: n = floor(1.7 + U) is 1 for U < 0.3, else 2."""
-    h = inference.latency_histogram(1.7, 0.0)
-    assert len(h) == inference.MAX_STEPS + 1
+    h = latency.latency_histogram(1.7, 0.0)
+    assert len(h) == latency.MAX_STEPS + 1
     assert h[:3] == pytest.approx((0.0, 0.3, 0.7), abs=1e-12)
     assert sum(h[3:]) == 0.0
 
@@ -42,7 +42,7 @@ def test_latency_histogram_of_a_constant_latency():
 def test_latency_histogram_of_an_exponential_latency():
     """cv = 1 is an exponential latency (mean 1 ms): P(n >= j) = e^-(j-1) (1 - e^-1) for
     j >= 1, so p0 = e^-1, p1 = (1 - e^-1)^2, p2 = e^-1 (1 - e^-1)^2."""
-    h = inference.latency_histogram(1.0, 1.0)
+    h = latency.latency_histogram(1.0, 1.0)
     e = math.exp(-1.0)
     assert h[:3] == pytest.approx((e, (1 - e) ** 2, e * (1 - e) ** 2), rel=1e-9)
 
@@ -51,14 +51,14 @@ def test_latency_histogram_of_an_exponential_latency():
 def test_latency_histogram_mean_is_the_latency_mean(mean, cv):
     """E[floor(X + U)] = E[X]: the histogram's mean is the latency in steps (tails short
     enough that nothing is folded), and the scenario accepts it."""
-    h = np.asarray(inference.latency_histogram(mean, cv))
+    h = np.asarray(latency.latency_histogram(mean, cv))
     assert h.sum() == pytest.approx(1.0, abs=1e-12) and (h >= 0).all()
     assert h @ np.arange(len(h)) == pytest.approx(mean, abs=1e-6)
     scenarios.get("gazebo", steps_per_iteration=tuple(h))  # a valid histogram
 
 
 def test_latency_histogram_folds_the_tail_into_the_last_entry():
-    h = np.asarray(inference.latency_histogram(4.0, 1.5))
+    h = np.asarray(latency.latency_histogram(4.0, 1.5))
     assert h.sum() == pytest.approx(1.0, abs=1e-12)
     assert h[-1] > h[-2]  # the folded tail
     assert h @ np.arange(len(h)) < 4.0
@@ -69,7 +69,7 @@ def test_scenario_sets_the_unknowns_and_rounds_the_hold():
     sc = inference.scenario({**TRUTH, "hold": 0.1234})
     assert sc.command_hold == pytest.approx(0.123)
     assert sc.torque_limit == 7.0 and sc.stale_first_reading == 0.6 and sc.init_tilt == 1.5
-    assert sc.steps_per_iteration == inference.latency_histogram(1.7, 0.3)
+    assert sc.steps_per_iteration == latency.latency_histogram(1.7, 0.3)
     assert sc.velocity_reset and sc.publish_after_steps  # the rest is gazebo's
 
 
@@ -224,6 +224,9 @@ def test_parameter_recovery_on_synthetic_data(synthetic):
     table = posterior.summary(post).set_index("parameter")
     for p in RECOVERED:
         assert table.loc[p, "ci_lo"] <= TRUTH[p] <= table.loc[p, "ci_hi"], p
+    # and a wrong torque (the truth 7 N m; 3 and 11 lie inside the prior) is excluded
+    assert not table.loc["torque", "ci_lo"] <= 3.0 <= table.loc["torque", "ci_hi"]
+    assert not table.loc["torque", "ci_lo"] <= 11.0 <= table.loc["torque", "ci_hi"]
     # narrower than the prior: a small budget concentrates little (the slow test: more)
     assert table.loc["torque", "ci_share_of_prior"] < 1.0
     assert table.loc["hold", "ci_share_of_prior"] < 1.0
@@ -232,15 +235,67 @@ def test_parameter_recovery_on_synthetic_data(synthetic):
     assert list(post.generations["t"]) == [-1, 0, 1, 2, 3]
 
 
-def test_same_seed_same_posterior(synthetic):
-    """One seed, one posterior: in this process or on 2 processes."""
-    obs, _ = synthetic
+def _cheap(params, seed=None, failures=inference.LOG_FAILURES, base="gazebo"):
+    """A stand-in simulator: seeded noise around a function of the parameters."""
+    rng = np.random.default_rng(inference.particle_seed(params) if seed is None else seed)
+    return {s: float(params["torque"]) * 1e-4 + rng.normal(0, 1e-5) for s in inference.STATISTICS}
+
+
+def test_same_seed_same_posterior(monkeypatch):
+    """One seed, one posterior, in this process or on 2 (forked: they see the stand-in);
+    another seed, another posterior."""
+    monkeypatch.setattr(inference, "simulate", _cheap)
+    obs = _cheap(TRUTH, seed=0)
     runs = [
-        inference.run(20, 1, seed=5, observed_values=obs, failures=FAILURES, workers=w)
-        for w in (1, 2)
+        inference.run(20, 2, seed=s, observed_values=obs, workers=w)
+        for s, w in ((5, 1), (5, 2), (6, 1))
     ]
     pd.testing.assert_frame_equal(runs[0].particles, runs[1].particles)
     pd.testing.assert_frame_equal(runs[0].generations, runs[1].generations)
+    assert not runs[0].particles.equals(runs[2].particles)
+
+
+def test_distance_is_zero_at_the_authors_statistics():
+    """The adaptive distance, its scales from a calibration sample: each statistic at the
+    authors' value + k * u, k = -2 ... 2, so its median absolute deviation is u."""
+    from pyabc.population import Particle, Sample
+
+    fitted = tuple(inference.IN_SAMPLE)
+    authors = inference.scaled(inference.observed(), fitted)
+    unit = {s: 0.1 * (abs(v) or 1.0) for s, v in authors.items()}
+    sample = Sample(record_rejected=True)
+    for k in (-2, -1, 0, 1, 2):
+        stats = {s: v + k * unit[s] for s, v in authors.items()}
+        par = pyabc.Parameter({"torque": 5.0})
+        sample.append(Particle(0, par, 1.0, stats, np.inf, True))
+    d = inference.distance()
+    d.initialize(t=0, get_sample=lambda: sample, x_0=authors, total_sims=5)
+    assert d(authors, authors, t=0) == 0.0
+    one = {**authors, "quantum": authors["quantum"] + unit["quantum"]}
+    assert d(one, authors, t=0) == pytest.approx(1.0)  # one MAD on one statistic
+    both = {**one, "mean_steps": authors["mean_steps"] - 2 * unit["mean_steps"]}
+    assert d(both, authors, t=0) == pytest.approx(math.sqrt(1.0 + 4.0))  # the 2-norm
+
+
+@pytest.mark.parametrize(
+    "field, value, allowed",
+    [
+        ("population", 5, "0 (the budget's) or an integer >= 20"),
+        ("generations", -1, "0 (the budget's) or an integer >= 1"),
+        ("draws", 2.5, "0 (the budget's) or an integer >= 1"),
+    ],
+)
+def test_a_bad_budget_names_the_field(field, value, allowed):
+    with pytest.raises(InferenceError) as err:
+        inference.budget(1500, **{field: value})
+    assert f"'{field}' is {value}" in str(err.value) and allowed in str(err.value)
+
+
+def test_budget_quick_below_the_papers_episodes_and_overrides():
+    assert inference.budget(1500) == inference.PIPELINE
+    assert inference.budget(100) == inference.QUICK
+    assert inference.budget(100, draws=7).draws == 7
+    assert inference.budget(100, draws=7).population == inference.QUICK.population
 
 
 @pytest.mark.slow
@@ -332,7 +387,8 @@ def test_posterior_pairs_span_the_priors_and_mark_the_values():
     assert lines == {5.0}  # registered 5 and the check 5 coincide
     hold_lines = {round(line.get_xdata()[0], 6) for line in axes[1, 1].get_lines()}
     assert hold_lines == {0.1}
-    pd.testing.assert_frame_equal(data, post.particles)
+    pd.testing.assert_frame_equal(data.drop(columns="scenario"), post.particles)
+    assert set(data["scenario"]) == {"gazebo"} and "gazebo" in fig._suptitle.get_text()
     inference_figures.plt.close(fig)
 
 
@@ -351,4 +407,66 @@ def test_predictive_panels_show_the_authors_value():
     first = fig.axes[0]
     assert "percentile 100" in first.get_title()
     assert [line.get_xdata()[0] for line in first.get_lines()] == [0.9]
+    assert set(data["scenario"]) == {"gazebo"}
     inference_figures.plt.close(fig)
+
+
+# --- the report's section ---------------------------------------------------------------
+def _report_data(posterior_table=None, predictive_table=None):
+    from replication.outputs import report
+
+    return report.ReportData(
+        claims=pd.DataFrame(), settings={}, posterior=posterior_table, predictive=predictive_table
+    )
+
+
+def _predictive_table() -> pd.DataFrame:
+    return pd.DataFrame(
+        {
+            "statistic": ["quantum", "quantised", "short_length"],
+            "kind": ["in-sample", "held-out", "held-out"],
+            "what": ["q", "share quantised", "shortest"],
+            "authors": [4.3e-4, 0.974, 28.0],
+            "median": [4.3e-4, 0.95, 60.0],
+            "lo": [4.0e-4, 0.90, 40.0],
+            "hi": [4.6e-4, 0.99, 90.0],
+            "percentile": [50.0, 80.0, 0.0],
+            "draws": [100, 100, 100],
+        }
+    )
+
+
+def test_the_report_states_the_torque_check_and_each_held_out_verdict():
+    from replication.outputs.report import evidence as report_evidence
+
+    table = posterior.summary(_hand_posterior())  # torque's interval [4, 7]
+    text = "\n".join(report_evidence.inference_section(_report_data(table, _predictive_table())))
+    flat = " ".join(text.split())
+    assert "The torque's 95 % interval, [4, 7] N·m, contains 5 N·m" in flat
+    assert "1/2 of the authors' held-out statistics" in flat
+    assert "`quantised` (share quantised): the authors' 0.974 lies at percentile 80" in flat
+    assert "**reproduced**" in flat and "**not reproduced**" in flat
+    assert "`quantum`" not in flat  # fitted: not a held-out verdict
+    moved = table.assign(ci_lo=table["ci_lo"] + 2.0)  # torque's interval [6, 7]
+    flat = " ".join("\n".join(report_evidence.inference_section(_report_data(moved))).split())
+    assert "[6, 7] N·m, does not contain 5 N·m" in flat
+    assert "wrote no posterior predictive" in flat
+
+
+def test_the_report_says_so_without_the_inferences_outputs(tmp_path, monkeypatch):
+    from replication.outputs import report
+    from replication.outputs.report import evidence as report_evidence
+
+    monkeypatch.setenv("REPLICATION_RESULTS", str(tmp_path))
+    tables = report.evidence_tables()
+    assert tables["posterior"] is None and tables["predictive"] is None
+    text = " ".join(report_evidence.inference_section(_report_data()))
+    assert "Notebook 08 (the inference) wrote no posterior" in " ".join(text.split())
+    # once notebook 08's tables are there, the report reads them
+    posterior.summary(_hand_posterior()).to_csv(
+        tmp_path / "data/08_posterior_summary.csv", index=False
+    )
+    _predictive_table().to_csv(tmp_path / "data/08_predictive.csv", index=False)
+    tables = report.evidence_tables()
+    assert list(tables["predictive"]["statistic"]) == ["quantum", "quantised", "short_length"]
+    assert tables["posterior"]["parameter"].iloc[0] == "torque"

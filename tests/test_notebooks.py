@@ -23,8 +23,7 @@ from replication.world import scenarios
 pytestmark = pytest.mark.xdist_group("notebooks")
 
 TINY = {"scenario": "gazebo", "seeds": [0], "episodes": 3, "iterations": 100}
-#: The notebooks under test: the pipeline's, and one written for it that it does not list yet.
-NOTEBOOKS = tuple(dict.fromkeys((*pipeline.NOTEBOOKS, "08_inference")))
+NOTEBOOKS = pipeline.NOTEBOOKS
 REQUIRED = ("scenario", "seeds", "episodes", "iterations")
 
 

@@ -39,10 +39,10 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pyabc
-from scipy import stats
 
 from replication import authors, env, evidence
 from replication.paper import abc_sampling, settings
+from replication.paper.latency import STEP_MS, latency_histogram
 from replication.validation import (
     SEED,
     Integer,
@@ -141,11 +141,6 @@ STATISTICS: tuple[str, ...] = (*IN_SAMPLE, *HELD_OUT)
 #: is within 1e-8 of 0): the quantum in units of 1e-4 per step.
 ABC_UNITS: dict[str, float] = {"quantum": 1e4}
 
-#: The physics step of the stepwise world, ms.
-STEP_MS = 1.0
-#: The steps-per-iteration histogram's last entry (the scenario holds 16): iterations
-#: longer than this many steps count as this many.
-MAX_STEPS = 15
 #: Failed episodes (each followed by another episode) in the simulated log: as many as
 #: the early median's non-zero episodes, so one log gives both (the authors' whole log has
 #: 31, :data:`~replication.world.scenarios.GAZEBO_STALE_AFTER_FAILURE`: a simulated share
@@ -160,37 +155,6 @@ NO_FAILURE_SHARE = 0.5
 MIN_POPULATION = 20
 #: The posterior credible level.
 CREDIBLE = 0.95
-
-
-# --- the latency model ----------------------------------------------------------------
-def latency_histogram(
-    mean_ms: float, cv: float, step_ms: float = STEP_MS, max_steps: int = MAX_STEPS
-) -> tuple[float, ...]:
-    """Shares of iterations of 0, 1, ..., ``max_steps`` physics steps under a latency model.
-
-    An iteration's latency ``L`` is Gamma with mean ``mean_ms`` and coefficient of
-    variation ``cv`` (``cv = 0``: always ``mean_ms``), and it spans
-    ``n = floor(L / step + U)`` steps, ``U ~ Uniform(0, 1)`` the phase of the physics clock
-    at its start. Then ``P(n >= j) = integral over [j - 1, j] of P(L / step > x) dx``
-    (exactly: no sampling), the mean of ``n`` is ``mean_ms / step``, and the tail beyond
-    ``max_steps`` is folded into the last entry.
-    """
-    x = np.arange(max_steps + 1, dtype=float)  # upper ends of [j - 1, j], j = 0 ... max_steps
-    m = mean_ms / step_ms
-    if cv == 0.0:
-        integral = np.maximum(0.0, x - m)  # of the CDF of a point mass at m, over [0, x]
-    else:
-        k, theta = 1.0 / cv**2, m * cv**2
-        # integral of the CDF F over [0, x]: x F_k(x) - k theta F_{k+1}(x)
-        integral = x * stats.gamma.cdf(x, k, scale=theta) - k * theta * stats.gamma.cdf(
-            x, k + 1.0, scale=theta
-        )
-    at_least = np.ones(max_steps + 2)
-    at_least[1:-1] = 1.0 - np.diff(integral)  # P(n >= j), j = 1 ... max_steps
-    at_least[-1] = 0.0
-    at_least = np.minimum.accumulate(np.clip(at_least, 0.0, 1.0))
-    shares = -np.diff(at_least)
-    return tuple(float(s) + 0.0 for s in shares / math.fsum(shares))  # + 0.0: no -0.0
 
 
 # --- the simulator --------------------------------------------------------------------
@@ -328,20 +292,31 @@ class Budget:
     """Generations of ABC-SMC (each with a tolerance below the last's)."""
     draws: int
     """Posterior draws simulated for the posterior predictive."""
+    failures: int = LOG_FAILURES
+    """Failed episodes per simulated log (fewer: cheaper simulations, noisier statistics)."""
 
 
-#: ``make replicate``: about 5 minutes on 2 cores (the report states how it was estimated).
-PIPELINE = Budget(population=50, generations=8, draws=100)
-#: ``make replicate QUICK=1``.
-QUICK = Budget(population=50, generations=2, draws=20)
+#: ``make replicate``: notebook 08 within 6 minutes on this 2-core machine (measured).
+PIPELINE = Budget(population=50, generations=4, draws=100)
+#: ``make replicate QUICK=1``: notebook 08 in about a minute (a smoke test: one
+#: generation of the smallest population on short logs, a few predictive draws).
+QUICK = Budget(population=MIN_POPULATION, generations=1, draws=10, failures=3)
 
 
 def budget(episodes: int, population: int = 0, generations: int = 0, draws: int = 0) -> Budget:
     """The pipeline's budget for its ``episodes`` (:data:`PIPELINE` at the paper's 1500,
     :data:`QUICK` below), each of ``population``, ``generations``, ``draws`` that is not 0
-    replacing the budget's."""
-    base = PIPELINE if episodes >= settings.EPISODES else QUICK
+    replacing the budget's.
+
+    Raises:
+        InferenceError: a field that is not 0 or a count the inference accepts.
+    """
     given = {"population": population, "generations": generations, "draws": draws}
+    lowest = {"population": MIN_POPULATION, "generations": 1, "draws": 1}
+    for k, v in given.items():
+        if not (isinstance(v, int) and not isinstance(v, bool) and (v == 0 or v >= lowest[k])):
+            fail(InferenceError, k, v, f"0 (the budget's) or an integer >= {lowest[k]}")
+    base = PIPELINE if episodes >= settings.EPISODES else QUICK
     return dataclasses.replace(base, **{k: v for k, v in given.items() if v})
 
 
@@ -428,8 +403,17 @@ class _Model:
     failures: int
 
     def __call__(self, params) -> dict[str, float]:
-        values = simulate(params, failures=self.failures, base=self.base)
-        return {s: values[s] * ABC_UNITS.get(s, 1.0) for s in self.statistics}
+        return scaled(simulate(params, failures=self.failures, base=self.base), self.statistics)
+
+
+def scaled(values: Mapping[str, float], statistics: Sequence[str]) -> dict[str, float]:
+    """The ``statistics`` of ``values`` in :data:`ABC_UNITS`, as pyabc sees them."""
+    return {s: float(values[s]) * ABC_UNITS.get(s, 1.0) for s in statistics}
+
+
+def distance() -> pyabc.AdaptivePNormDistance:
+    """:func:`run`'s distance (its docstring): 0 at the observed statistics themselves."""
+    return pyabc.AdaptivePNormDistance(p=2, scale_function=pyabc.distance.mad)
 
 
 def run(
@@ -469,7 +453,6 @@ def run(
     prior = pyabc.Distribution(
         **{p: pyabc.RV("uniform", lo, hi - lo) for p, (lo, hi) in bounds.items()}
     )
-    distance = pyabc.AdaptivePNormDistance(p=2, scale_function=pyabc.distance.mad)
     np.random.seed(seed)  # pyabc draws from numpy's global generator
     log, level = logging.getLogger("ABC"), logging.getLogger("ABC").level
     log.setLevel(logging.WARNING)  # pyabc's per-generation lines: the table says it all
@@ -477,11 +460,10 @@ def run(
     with tempfile.TemporaryDirectory(prefix="replication-abc-") as tmp:
         with abc_sampling.executor(workers) as (pool, n):
             sampler = abc_sampling.SeededSampler(pool, n, seed)
-            abc = pyabc.ABCSMC(model, prior, distance, population_size=population, sampler=sampler)
-            abc.new(
-                f"sqlite:///{Path(tmp) / 'abc.db'}",
-                {s: v * ABC_UNITS.get(s, 1.0) for s, v in fitted.items()},
+            abc = pyabc.ABCSMC(
+                model, prior, distance(), population_size=population, sampler=sampler
             )
+            abc.new(f"sqlite:///{Path(tmp) / 'abc.db'}", scaled(fitted, statistics))
             history = abc.run(max_nr_populations=generations)
         particles, weights = history.get_distribution(m=0, t=history.max_t)
         pops = history.get_all_populations()

@@ -7,7 +7,7 @@ import pandas as pd
 
 from replication import authors
 from replication.outputs.report.data import ReportData
-from replication.outputs.report.text import heading, num, para, share, table
+from replication.outputs.report.text import bullets, heading, interval, num, para, share, table
 from replication.paper import match
 from replication.world import scenarios
 
@@ -137,28 +137,74 @@ def rates_section(data: ReportData) -> list[str]:
     return [*out, table(shown), ""]
 
 
+def _torque_sentence(p: pd.DataFrame) -> str:
+    """Whether the torque's interval contains the plugin's default (nothing fitted to it)."""
+    rows = p[p["parameter"] == "torque"]
+    if not len(rows):
+        return "The posterior has no torque."
+    t = rows.iloc[0]
+    inside = t["ci_lo"] <= scenarios.PLUGIN_DEFAULT_TORQUE <= t["ci_hi"]
+    return (
+        f"The torque's 95 % interval, {interval(t['ci_lo'], t['ci_hi'])} N·m, "
+        f"{'contains' if inside else 'does not contain'} "
+        f"{num(scenarios.PLUGIN_DEFAULT_TORQUE)} N·m, the diff-drive plugin's default, which "
+        "nothing was fitted to."
+    )
+
+
+def _held_out(q: pd.DataFrame) -> list[str]:
+    """Each held-out statistic: the authors' value, its percentile among the posterior
+    predictions, and reproduced (inside their central 95 %) or not."""
+    held = q[q["kind"] == "held-out"]
+    inside = (held["lo"] <= held["authors"]) & (held["authors"] <= held["hi"])
+    items = [
+        f"`{r.statistic}` ({r.what}): the authors' {num(r.authors)} lies at percentile "
+        f"{r.percentile:.0f} of {int(r.draws)} predictions (95 % of them in "
+        f"{interval(r.lo, r.hi)}): **{'reproduced' if ok else 'not reproduced'}**."
+        for r, ok in zip(held.itertuples(index=False), inside, strict=True)
+    ]
+    out = para(
+        f"**Held out, predicted, never fitted**: {share(int(inside.sum()), len(held))} of the",
+        "authors' held-out statistics lie inside the central 95 % of the posterior predictions",
+        "(reproduced); a percentile near 0 or 100 means the inferred world does not predict it.",
+    )
+    return out + bullets(items)
+
+
 def inference_section(data: ReportData) -> list[str]:
     """The world's unknowns, inferred from the in-sample statistics (notebook 08)."""
     p, q = data.posterior, data.predictive
-    if p is None or not len(p):
-        return []
     out = heading(3, "The world's unknowns, inferred", "inference")
+    if p is None or not len(p):
+        return out + para(
+            "Notebook 08 (the inference) wrote no posterior (`data/08_posterior_summary.csv` is",
+            "absent): the world's unknowns are not inferred in this run, and no held-out",
+            "statistic is predicted.",
+        )
     out += para(
-        "ABC-SMC (pyabc) fits the continuous unknowns of the authors' world to the in-sample",
-        "statistics only; the held-out fingerprints are then predicted from the posterior",
-        "(notebook 08, `replication.paper.inference`). The wheel torque's interval must contain",
-        f"{num(scenarios.PLUGIN_DEFAULT_TORQUE)} N·m, the plugin's default read from its source: a",
-        "check, not a fit.",
+        "ABC-SMC (pyabc) fits the unknowns of the authors' world to the in-sample statistics",
+        "only; the held-out statistics are then predicted from the posterior (notebook 08,",
+        "`replication.paper.inference`). Each unknown's posterior median and 95 % interval,",
+        "within its uniform prior:",
     )
-    out += [table(p), ""]
-    if q is not None and len(q):
-        out += [
-            "**Held out, predicted** (the authors' percentile among posterior-predictive draws):",
-            "",
-            table(q),
-            "",
-        ]
-    return out
+    shown = pd.DataFrame(
+        {
+            "unknown": p["parameter"],
+            "unit": p["unit"].fillna(""),
+            "median": p["median"],
+            "95 % interval": [
+                interval(lo, hi) for lo, hi in zip(p["ci_lo"], p["ci_hi"], strict=True)
+            ],
+            "prior": [
+                interval(lo, hi) for lo, hi in zip(p["prior_lo"], p["prior_hi"], strict=True)
+            ],
+            "registered gazebo": p["registered"],
+        }
+    )
+    out += [table(shown), ""] + para(_torque_sentence(p))
+    if q is None or not len(q):
+        return out + para("Notebook 08 wrote no posterior predictive (`data/08_predictive.csv`).")
+    return out + _held_out(q)
 
 
 def build(data: ReportData) -> list[str]:
