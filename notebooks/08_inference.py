@@ -40,13 +40,7 @@
 
 # %% tags=["parameters"]
 scenario: str = "gazebo"  # the world whose unknowns are inferred (its other fields are kept)
-seeds: list = [
-    0,
-    1,
-    2,
-    3,
-    4,
-]  # the first seed seeds the inference (its draws and each simulation's)
+seeds: list = [0, 1, 2, 3, 4]  # the first seeds the inference and its simulations
 episodes: int = 1500  # the pipeline's episodes: at the paper's 1500 the full budget, below it QUICK
 iterations: int = 2000  # the pipeline's cap (unused: the simulated log keeps the authors' 2000)
 population: int = 0  # particles per ABC-SMC generation (0: the budget's)
