@@ -40,12 +40,7 @@ episodes: int = 1500  # training episodes per run (paper: 1500)
 iterations: int = 2000  # iteration cap per episode -> scenario max_iterations (paper: 2000)
 compared_scenarios: list = []  # registered scenarios to compare (empty: all of them)
 ablation_bases: list = ["gazebo", "learnable"]  # scenarios whose mechanisms are undone in turn
-claim_scenarios: list = [
-    "gazebo",
-    "paper",
-    "original-code",
-    "learnable",
-]  # the paper's runs in each (the report's claims)
+claim_scenarios: list = ["gazebo", "paper", "original-code", "learnable"]  # the claims' worlds
 moving_average: int = 100  # the authors' smoothing window (0: off)
 recorded_count: int = 1  # seeds per learner and variant rolled out in the recording
 

@@ -159,6 +159,23 @@ def _log_capture(
     return bounds
 
 
+def _finish(rec: rr.RecordingStream, file: files.AtomicFile, path: Path, commit: bool) -> None:
+    """Flushes and closes the sink, then renames the recording onto ``path`` or removes it."""
+    try:
+        rec.flush()
+        rec.disconnect()
+    except RuntimeError as err:  # rerun's file writer failed (a full disk...)
+        file.discard()
+        raise OSError(errno.EIO, f"the recording could not be written ({err})", str(path)) from err
+    except BaseException:
+        file.discard()
+        raise
+    if commit:
+        file.commit()
+    else:
+        file.discard()
+
+
 class Recording:
     """One ``.rrd`` file of rollouts or of learning curves (a context manager)."""
 
@@ -234,28 +251,11 @@ class Recording:
             if bp is not None:
                 self.rec.send_blueprint(bp, make_active=True, make_default=True)
         except BaseException:
-            self._end(commit=False)
+            _finish(self.rec, self._file, self.path, commit=False)
             raise
-        self._end(commit=complete)
+        _finish(self.rec, self._file, self.path, commit=complete)
         if bp is not None:
             blueprint.save(bp, self.application_id, self.blueprint_path)
-
-    def _end(self, commit: bool) -> None:
-        """Flushes and closes the sink, then renames the recording onto its path or removes it."""
-        try:
-            self.rec.flush()
-            self.rec.disconnect()
-        except RuntimeError as err:  # rerun's file writer failed (a full disk...)
-            self._file.discard()
-            why = f"the recording could not be written ({err})"
-            raise OSError(errno.EIO, why, str(self.path)) from err
-        except BaseException:
-            self._file.discard()
-            raise
-        if commit:
-            self._file.commit()
-        else:
-            self._file.discard()
 
     def _holds(self, kind: str) -> None:
         if self.curves if kind == "rollouts" else self.panels:
