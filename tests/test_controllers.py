@@ -218,3 +218,12 @@ def test_rollout_logs_q_values_and_calls_on_step():
     first = table.q_values.iloc[0]
     assert first[1] == pytest.approx(table.attrs["initial_reading"])
     assert rows[-1]["iteration"] == 20 and "q_values" in rows[-1]
+
+
+def test_fig8s_controller_set_is_the_authors_three_and_the_model_lqr():
+    from replication.paper import experiments
+
+    e = env.load("learnable", seed=0)
+    kinds = [type(p) for p in experiments.controller_policies(e)]
+    assert kinds[:3] == [PID, FuzzyP, AuthorsLQR] and kinds[3] is ModelLQR and len(kinds) == 4
+    assert len(experiments.controller_policies(e, with_model_lqr=False)) == 3

@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from replication import controllers, files, parameters, paths
+from replication import controllers, files, model_lqr, parameters, paths
 from replication import env as env_mod
 from replication.agents import STANDARD_DQN
 from replication.analysis import measures
@@ -191,10 +191,10 @@ def run_scenarios(
 
 
 # --- controllers (Fig. 8) ---------------------------------------------------------------------
-def controller_policies(e: env_mod.BalanceEnvironment, model_lqr: bool = True) -> list:
+def controller_policies(e: env_mod.BalanceEnvironment, with_model_lqr: bool = True) -> list:
     """PID, fuzzy P and LQR with the authors' gains, and the model-based LQR for ``e``."""
     policies = [controllers.PID(), controllers.FuzzyP(), controllers.AuthorsLQR()]
-    if model_lqr:
+    if with_model_lqr:
         try:
             policies.append(model_lqr.ModelLQR(e))
         except (ValueError, RuntimeError, ArithmeticError, np.linalg.LinAlgError) as err:
