@@ -101,8 +101,13 @@ OUTPUTS = {
     "06_authors_world": [
         *_fig("fig_authors_prefill"),
         *_fig("fig_authors_log"),
-        "data/06_match_values.parquet",
+        *_fig("fig_authors_latency_gazebo"),
+        "data/06_prefill_values.parquet",
+        "data/06_log_values.parquet",
         "data/06_match.csv",
+        "data/06_match_headline.json",
+        "data/06_joint_log.csv",
+        "data/06_draw_rates.csv",
     ],
     "07_report": [
         "REPORT.md",

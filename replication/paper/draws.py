@@ -107,6 +107,20 @@ def log_values(draws: pd.DataFrame, iterations: int) -> pd.DataFrame:
     return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()
 
 
+#: The columns of :func:`draw_rates` (also when no claim could be counted).
+RATE_COLUMNS = (
+    "variant",
+    "id",
+    "claim",
+    "episodes",
+    "seeds",
+    "satisfy",
+    "rate",
+    "wilson_lo",
+    "wilson_hi",
+)
+
+
 def draw_rates(
     draws: pd.DataFrame,
     claims: Sequence[Claim] = CLAIMS,
@@ -144,4 +158,4 @@ def draw_rates(
                     "wilson_hi": hi,
                 }
             )
-    return pd.DataFrame(rows)
+    return pd.DataFrame(rows, columns=list(RATE_COLUMNS))

@@ -33,7 +33,7 @@ def scenario_of(rollouts: pd.DataFrame, scenario: str | None) -> str:
     fail(style.FigureError, "scenario", None, "the scenario rolled out (scenario=<name>)")
 
 
-def _panel(ax, sub: pd.DataFrame, colour, held: np.ndarray, limit: float | None) -> None:
+def _panel(ax, name: str, sub: pd.DataFrame, colour, held: np.ndarray, limit: float | None) -> None:
     for _, s in sub.groupby("seed"):
         ax.plot(s["time_s"], s["pitch_true_deg"], color=colour, lw=0.8, alpha=0.6)
     if limit is not None:
@@ -41,7 +41,7 @@ def _panel(ax, sub: pd.DataFrame, colour, held: np.ndarray, limit: float | None)
             ax.axhline(sgn * limit, color="0.35", ls="--", lw=0.7)
     ax.axhline(0.0, color="0.6", lw=0.5)
     median = int(np.median(held)) if len(held) else 0
-    ax.set_title(f"{sub['controller'].iloc[0]}\n(median {median} iterations held)", fontsize=8)
+    ax.set_title(f"{name}\n(median {median} iterations held)", fontsize=8)
 
 
 def pitch_response(
@@ -78,12 +78,13 @@ def pitch_response(
     data = rollouts[["controller", "seed", "time_s", "pitch_true_deg"]]
     # Iterations held inside the limit per seed, from the whole episode (before cropping).
     held_by = rollouts.groupby(["controller", "seed"], sort=False)["reward"].sum()
-    if max_time is not None:
-        data = data[data["time_s"] <= max_time]
+    if max_time is not None:  # from each rollout's first reading (a reset may wait first)
+        start = data.groupby(["controller", "seed"], sort=False)["time_s"].transform("min")
+        data = data[data["time_s"] - start <= max_time]
     for k, controller in enumerate(names):
         ax = axes[k // ncol][k % ncol]
         sub = data[data["controller"] == controller]
-        _panel(ax, sub, palette[controller], held_by.loc[controller].to_numpy(), limit)
+        _panel(ax, controller, sub, palette[controller], held_by.loc[controller].to_numpy(), limit)
         if k // ncol == nrow - 1:
             ax.set_xlabel("Time (s)")
         if k % ncol == 0:
