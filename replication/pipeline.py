@@ -45,7 +45,7 @@ from pathlib import Path
 from typing import Any
 
 from replication import files, lifetime, parameters, paths, speed
-from replication.outputs import provenance, report
+from replication.outputs import breakdown, provenance, report
 from replication.outputs.results_lock import ResultsLock, identity
 from replication.paper import settings as paper
 from replication.runs import executors
@@ -313,6 +313,7 @@ def run(
                 files.clean_stale(results / sub)
             return _run_notebooks(names, settings, stream, token)
         finally:
+            breakdown.discard(token)  # the sweeps' timing records (the log holds them)
             lock.release()
 
 
@@ -326,15 +327,18 @@ def _run_notebooks(
         "started_unix": time.time(),
         "results": str(paths.results()),
         "pipeline_id": token,
+        "executor": breakdown.executor(),
+        "breakdown": {},  # per notebook: kernel start, sweeps (and their tails), cells
     }
     # B of the physics floor, measured in this run (and again at the end: the faster counts).
     log["bare_step_us"] = speed.bare_step_us(settings["scenario"])
     _write_log(log)
     for i, name in enumerate(names, 1):
         print(f"\n=== [{i}/{len(names)}] {name} ===", flush=True)
-        t = time.perf_counter()
-        execute(name, settings, stream=stream)
+        t, began = time.perf_counter(), time.time()
+        out = execute(name, settings, stream=stream)
         log["notebooks"][name] = time.perf_counter() - t
+        log["breakdown"][name] = breakdown.measure(name, out, began, time.time(), token)
         log["total_s"] = time.perf_counter() - t0
         _write_log(log)
         print(f"=== [{i}/{len(names)}] {name}: {log['notebooks'][name]:.1f} s ===", flush=True)

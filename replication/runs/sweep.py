@@ -28,7 +28,7 @@ from typing import Any
 import pandas as pd
 
 from replication import files, paths
-from replication.runs import claims, executors, store
+from replication.runs import claims, executors, store, timing
 from replication.runs.code_version import CODE_VERSION
 from replication.runs.spec import RunSpec, validate
 from replication.validation import SweepError
@@ -83,6 +83,7 @@ def run_sweep(
         BusyError: a run another process holds, and that process shows no sign of life
             (suspended) for :data:`replication.files.STALL_S` s.
     """
+    clock = timing.SweepClock()
     specs = list(specs)
     validate(specs)
     kind = executors.resolve_executor(executor, address, client)
@@ -100,7 +101,7 @@ def run_sweep(
     text = bool(os.environ.get(LABEL_ENV))
     bar = executors.Progress(label, len(unique), len(unique) - len(todo), progress, where, text)
 
-    work = _Computation(root, bar, on_result)
+    work = _Computation(root, bar, on_result, clock)
 
     def execute(remaining, start, handle) -> executors.Failures:
         if kind == "local":
@@ -115,6 +116,9 @@ def run_sweep(
     work.wall = time.perf_counter() - t0
     table = work.table(specs, unique, len(todo))
     table.attrs["sweep"]["executor"] = kind
+    timing.record(
+        work.clock, label, kind, len(work.computed), len(unique) - len(todo), work.pipeline
+    )
     return table
 
 
@@ -134,7 +138,7 @@ class _Computation:
     back, then the runs another process held waited for (and computed here if it did not
     finish them)."""
 
-    def __init__(self, root: Path, bar: executors.Progress, on_result):
+    def __init__(self, root: Path, bar: executors.Progress, on_result, clock: timing.SweepClock):
         self.root, self.bar, self.on_result = root, bar, on_result
         self.held: dict[str, files.FileLock] = {}
         self.theirs: list[RunSpec] = []
@@ -142,12 +146,14 @@ class _Computation:
         self.failures: executors.Failures = []
         self.pipeline = os.environ.get(PIPELINE_ENV, "")
         self.wall = 0.0
+        self.clock = clock  # batches out, runs back: the sweep's tail
 
     def start(self, batch: Sequence[RunSpec]) -> list[RunSpec]:
         """Locks the runs of a batch about to be computed; returns those to compute here."""
         taken, mine, busy = claims.claim(self.root, batch)
         self.held.update(taken)
         self.theirs.extend(busy)
+        self.clock.submitted(s.key for s in mine)
         return mine
 
     def handle(self, spec: RunSpec, payload: Mapping[str, Any]) -> None:
@@ -161,6 +167,7 @@ class _Computation:
         info = {**payload["info"], "committed_unix": time.time(), "pipeline": self.pipeline}
         run_dir = store.commit(self.root, spec, {**payload, "info": info})
         self.computed.append(spec.key)
+        self.clock.committed(spec.key, info.get("workers"))
         if spec.key in self.held:  # another process waiting for this run may go on
             self.held.pop(spec.key).release()
         self.bar.update(spec, info)

@@ -180,7 +180,47 @@ def provenance_section(data: ReportData) -> list[str]:
     out += bullets(items)
     if fl:  # one line: the pipeline rewrites it once its wall time is known
         out[-1:-1] = [f"- {provenance.floor_line(fl)}"]
-    return out
+    return out + time_section(pipe or {})
+
+
+#: The breakdown's columns (:mod:`replication.outputs.breakdown`), as the report names them.
+TIME_PARTS = {
+    "kernel_start_s": "kernel start",
+    "busy_s": "sweeps, busy",
+    "tail_s": "sweeps, tail",
+    "figures_s": "figures",
+    "recordings_s": "recordings",
+    "other_cells_s": "other cells",
+    "finish_s": "finish",
+    "wall_s": "wall",
+}
+
+
+def time_section(pipe: dict) -> list[str]:
+    """Where each notebook's wall time went, s, as the pipeline measured it (none without
+    its breakdown)."""
+    parts = pipe.get("breakdown") or {}
+    if not parts:
+        return []
+    rows = []
+    for name, b in parts.items():
+        row = {"notebook": name, **{v: b.get(k, 0.0) for k, v in TIME_PARTS.items()}}
+        row["sweeps, busy"] = b.get("sweeps_s", 0.0) - b.get("tail_s", 0.0)
+        ex = b.get("executor", {})
+        row["executor"] = f"{ex.get('kind', '?')} ×{ex.get('workers', '?')}"
+        row["unaccounted"] = f"{100 * b.get('gap', 0.0):.1f} %"
+        rows.append(row)
+    df = pd.DataFrame(rows).round(1)
+    return [
+        *heading(3, "Where the wall time went"),
+        *para(
+            "Per notebook, measured: the kernel's start, the sweeps (busy, and the tail: from",
+            "the first worker idle with no more work to the last run back), the cells' own",
+            "time less their sweeps (figures, recordings, other), and papermill's finish.",
+        ),
+        table(df),
+        "",
+    ]
 
 
 def figure_paths(root: Path | None = None) -> list[Path]:
