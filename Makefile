@@ -98,11 +98,22 @@ ITERATIONS ?=
 ONLY ?=
 WAIT ?=
 RRD ?=
+PIPELINE_ARGS = $(if $(QUICK),--quick) $(if $(SEEDS),--seeds $(SEEDS)) $(if $(SCENARIO),--scenario $(SCENARIO)) $(if $(EPISODES),--episodes $(EPISODES)) $(if $(ITERATIONS),--iterations $(ITERATIONS)) $(if $(ONLY),--only $(ONLY)) $(if $(WAIT),--wait)
 
 replicate: $(STAMP) $(KERNEL_CONFIG)  ## every notebook into results/ (QUICK=1, SEEDS="0 1", SCENARIO=name, ONLY=, EPISODES=, ITERATIONS=, WAIT=1)
 	@$(VENV)/bin/jupyter kernelspec list 2>/dev/null | grep -q '^ *replication ' || \
 		$(PY) -m ipykernel install --sys-prefix --name replication --display-name "replication (.venv)" >/dev/null
-	exec $(PY) -m replication.pipeline $(if $(QUICK),--quick) $(if $(SEEDS),--seeds $(SEEDS)) $(if $(SCENARIO),--scenario $(SCENARIO)) $(if $(EPISODES),--episodes $(EPISODES)) $(if $(ITERATIONS),--iterations $(ITERATIONS)) $(if $(ONLY),--only $(ONLY)) $(if $(WAIT),--wait)
+	exec $(PY) -m replication.pipeline $(PIPELINE_ARGS)
+
+# The same pipeline on a real Dask cluster of separate processes on this machine: a
+# scheduler on 127.0.0.1 and CLUSTER_WORKERS single-threaded workers of this venv, started
+# for the pipeline and stopped when it ends, however it ends (replication/runs/cluster.py).
+CLUSTER_WORKERS ?= 2
+.PHONY: cluster-replicate
+cluster-replicate: $(STAMP) $(KERNEL_CONFIG)  ## `make replicate` (same options) on a local Dask cluster: `dask scheduler` + CLUSTER_WORKERS=2 `dask worker --nthreads 1`, stopped at the end
+	@$(VENV)/bin/jupyter kernelspec list 2>/dev/null | grep -q '^ *replication ' || \
+		$(PY) -m ipykernel install --sys-prefix --name replication --display-name "replication (.venv)" >/dev/null
+	exec $(PY) -m replication.runs.cluster --workers $(CLUSTER_WORKERS) -- $(PY) -m replication.pipeline $(PIPELINE_ARGS)
 
 lab: $(STAMP)  ## JupyterLab on notebooks/ (the .py notebooks open as notebooks, kernel 'replication'; as root it says it adds --allow-root)
 	@$(VENV)/bin/jupyter kernelspec list 2>/dev/null | grep -q '^ *replication ' || \

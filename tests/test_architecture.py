@@ -35,6 +35,7 @@ LOCAL_IMPORTS = {
     "__init__": {"gymnasium"},
     "pipeline": {"jupytext", "papermill", "jupyter_client.kernelspec", "jupyter_client.manager"},
     "runs.executors": {"dask.distributed"},
+    "runs.cluster": {"dask.distributed"},
     "world.jit": {"numba", "llvmlite", "llvmlite.binding"},
 }
 
