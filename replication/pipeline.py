@@ -8,7 +8,8 @@ Each notebook ``notebooks/NN_name.py`` (jupytext py:percent) is converted to a t
 ``.ipynb`` and executed by papermill with the parameters ``scenario``, ``seeds``,
 ``episodes`` and ``iterations``; the executed copy goes to ``results/notebooks/``. The
 notebooks' sweeps share the run cache (``results/runs``), so a rerun only computes what
-changed. Timings go to ``results/pipeline.json``; the report notebook reads them.
+changed. Timings go to ``results/pipeline.json``, with where each notebook's wall time
+went (:mod:`replication.outputs.breakdown`); the report notebook reads them.
 
 Everything is checked before the first notebook starts: the settings, the results
 directory (writable; ``REPLICATION_RESULTS`` and ``REPLICATION_CACHE`` made absolute once,
