@@ -88,8 +88,10 @@ def main() -> None:
         f"iterations, Q-learning, learnable), median of {args.rounds} rounds:"
     )
     for c in configs:
+        own = statistics.median(trained[c])
         print(
-            f"  {c} worker{'s' if c.endswith('2') else ''}: {t[c]:7.2f} s ({t[c] / n:.3f} s per run)"
+            f"  {c} worker{'s' if c.endswith('2') else ''}: {t[c]:7.2f} s "
+            f"({t[c] / n:.3f} s per run; the runs' own training {own:.2f} s)"
         )
     print("speed-up 1 -> 2 workers:")
     print(f"  local: {t['local 1'] / t['local 2']:.2f}x   dask: {t['dask 1'] / t['dask 2']:.2f}x")
