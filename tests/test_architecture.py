@@ -36,6 +36,7 @@ LOCAL_IMPORTS = {
     "pipeline": {"jupytext", "papermill", "jupyter_client.kernelspec", "jupyter_client.manager"},
     "paper.abc_sampling": {"dask.distributed"},
     "runs.executors": {"dask.distributed"},
+    "runs.cluster": {"dask.distributed"},
     "world.jit": {"numba", "llvmlite", "llvmlite.binding"},
 }
 
