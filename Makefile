@@ -3,7 +3,14 @@ SHELL := /bin/bash
 PYTHON ?= python3
 VENV := .venv
 PY := $(VENV)/bin/python
-STAMP := $(VENV)/.installed
+# The venv's stamp is named by environment.lock's content (the first 16 hex digits of its
+# SHA-256): a checkout or `touch` that only changes its mtime rebuilds nothing, a changed lock
+# rebuilds the venv.
+LOCK_HASH := $(shell sha256sum environment.lock 2>/dev/null | cut -c1-16)
+ifeq ($(LOCK_HASH),)
+$(error cannot hash environment.lock (sha256sum missing, or no environment.lock here))
+endif
+STAMP := $(VENV)/.installed-$(LOCK_HASH)
 export MUJOCO_GL ?= egl
 export PYTHONHASHSEED := 0
 export OMP_NUM_THREADS ?= 1
@@ -14,9 +21,9 @@ export MKL_NUM_THREADS ?= 1
 help:  ## list the targets
 	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | sed 's/:.*## /\t/'
 
-# The venv is rebuilt whenever environment.lock is newer than it. Its IPython kernels load
-# replication.parameters as an extension: papermill's injected parameters run only if they
-# are plain `name = literal` lines (README, "Direct papermill").
+# The venv is rebuilt whenever environment.lock's content changes (STAMP). Its IPython
+# kernels load replication.parameters as an extension: papermill's injected parameters run
+# only if they are plain `name = literal` lines (README, "Direct papermill").
 KERNEL_CONFIG := $(VENV)/etc/ipython/ipython_kernel_config.py
 define KERNEL_CONFIG_TEXT
 # Written by the Makefile: papermill's injected parameters are checked before they run.
@@ -24,7 +31,7 @@ c.InteractiveShellApp.extensions.append("replication.parameters")
 endef
 export KERNEL_CONFIG_TEXT
 
-$(STAMP): environment.lock
+$(STAMP):
 	rm -rf $(VENV)
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
