@@ -27,6 +27,10 @@ pasted in unescaped. The ``replication`` kernel loads this module as an IPython 
 (:func:`load_ipython_extension`; the venv's ``etc/ipython/ipython_kernel_config.py``):
 papermill's injected cell runs only if it is nothing but ``name = literal`` lines
 (:func:`injected_refusal`), else the cell is refused before any of it runs.
+
+A notebook run interactively (a Jupyter kernel that neither the pipeline nor papermill
+started) writes to a scratch results directory unless ``REPLICATION_RESULTS`` is set, and
+:func:`check` says where (:func:`replication.runs.progress.use_scratch_results`).
 """
 
 from __future__ import annotations
@@ -37,6 +41,7 @@ from typing import Any
 
 import yaml
 
+from replication.runs import progress
 from replication.validation import (
     ALPHA,
     COUNT,
@@ -196,7 +201,8 @@ def check(namespace: Mapping[str, Any] | None = None, /, **params: Any) -> dict[
 
     Args:
         namespace: the notebook's ``globals()``: then a parameter papermill injected that is
-            not among the declared ones is refused. With no ``params``, the declared
+            not among the declared ones is refused, and in a kernel run interactively the
+            results go to a scratch directory unless ``REPLICATION_RESULTS`` is set. With no ``params``, the declared
             parameters are the namespace's annotated names (the ``parameters`` cell's
             ``name: type = value`` lines, in ``__annotations__``), with their current values.
         **params: every declared parameter of the notebook, by name.
@@ -215,11 +221,16 @@ def check(namespace: Mapping[str, Any] | None = None, /, **params: Any) -> dict[
             )
         params = {name: namespace[name] for name in declared}
     if namespace is not None:
-        extra = sorted(set(injected(namespace)) - set(params))
+        given = injected(namespace)
+        if given:
+            progress.note_papermill()
+        extra = sorted(set(given) - set(params))
         if extra:
             unknown(ParameterError, "parameter(s)", extra, sorted(params))
     out = {}
     for name, value in params.items():
         bound = rule(name)
         out[name] = bound.check(name, parse(bound, value), ParameterError)
+    if namespace is not None and progress.interactive():
+        progress.use_scratch_results()
     return out

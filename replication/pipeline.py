@@ -36,6 +36,7 @@ import json
 import logging
 import os
 import secrets
+import shutil
 import signal
 import sys
 import tempfile
@@ -49,6 +50,7 @@ from replication.outputs import provenance, report
 from replication.outputs.results_lock import ResultsLock, identity
 from replication.paper import settings as paper
 from replication.runs import executors
+from replication.runs.progress import PROGRESS_ENV, style_for
 from replication.runs.sweep import LABEL_ENV, PIPELINE_ENV
 from replication.validation import ParameterError, unknown
 from replication.world import jit
@@ -102,13 +104,23 @@ def kernel_manager_class():
 
     It provisions CurveZMQ keys for kernels that declare support (ipykernel's kernelspecs
     do), jupyter_client's ``transport_encryption="auto"``: the supported way to keep
-    IPKernelApp from warning that the kernel runs over TCP without encryption."""
+    IPKernelApp from warning that the kernel runs over TCP without encryption.
+
+    Its shutdown sends no SIGINT: jupyter_client interrupts a kernel before asking it to
+    shut down, and the idle kernel, torn down meanwhile, printed ``KeyboardInterrupt caught
+    in kernel`` and a ``--- Logging error ---`` traceback at the end of every notebook.
+    papermill shuts the kernel down once its cells have ended (a cell that times out is
+    interrupted by nbclient first), and the pipeline kills the kernel's group afterwards."""
     from jupyter_client.manager import AsyncKernelManager  # optional: heavy import
 
     class TrackedKernelManager(AsyncKernelManager):
         def __init__(self, **kwargs):
             kwargs.setdefault("transport_encryption", "auto")
             super().__init__(**kwargs)
+
+        async def _async_interrupt_kernel(self):
+            if not self.shutting_down:  # the shutdown's own interrupt is skipped
+                await super()._async_interrupt_kernel()
 
         async def _async_launch_kernel(self, kernel_cmd, **kw):
             await super()._async_launch_kernel(kernel_cmd, **kw)
@@ -302,6 +314,10 @@ def run(
     names = check(settings, only)
     token = secrets.token_hex(8)
     pinned = {paths.RESULTS_ENV: str(paths.results()), PIPELINE_ENV: token}
+    # The kernels' sweeps draw a bar if this process's stderr is a terminal, else print lines.
+    pinned[PROGRESS_ENV] = os.environ.get(PROGRESS_ENV) or style_for(sys.stderr)
+    if pinned[PROGRESS_ENV] == "bar":
+        pinned["COLUMNS"] = str(shutil.get_terminal_size().columns)
     if jit.CACHE_ENV in os.environ:
         pinned[jit.CACHE_ENV] = str(jit.cache_root())
     with _environment(pinned):

@@ -32,7 +32,6 @@ import math
 import os
 import socket
 import ssl
-import sys
 import tempfile
 import threading
 import time
@@ -41,9 +40,6 @@ from collections import deque
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
-
-from tqdm import tqdm as tqdm_std
-from tqdm.auto import tqdm as tqdm_auto
 
 from replication import train
 from replication.runs import pool
@@ -429,69 +425,3 @@ def run_dask(
             client.cancel([f for f, _ in live.values()])
             raise
     return failures
-
-
-class Progress:
-    """One progress bar per sweep: runs done of the total, training iterations per second
-    and the time left.
-
-    A text bar on stderr in a terminal and under ``make replicate`` (``text=True``: the
-    pipeline echoes its notebooks' stderr, and a line per computed run goes to its log,
-    written above the bar), a widget in JupyterLab (``tqdm.auto``); nothing when disabled. One line before it says how many runs there are, how many
-    are cached and where the others go.
-    """
-
-    def __init__(
-        self, label: str, total: int, cached: int, enabled: bool, where: str, text: bool = False
-    ):
-        self.text = text
-        self.label = f"[{label}] " if label else ""
-        self.total, self.cached, self.done = total, cached, cached
-        self.enabled = enabled
-        self.iterations = 0
-        self.t0 = time.perf_counter()
-        self.bar = None
-        if not enabled:
-            return
-        todo = total - cached
-        print(
-            f"{self.label}sweep: {total} runs, {cached} cached, {todo} to compute{where}",
-            flush=True,
-        )
-        if todo:
-            make = tqdm_std if text or not _in_notebook() else tqdm_auto
-            self.bar = make(
-                total=total,
-                initial=cached,
-                desc=self.label.strip() or "sweep",
-                unit="run",
-                file=sys.stderr,
-                mininterval=1.0,
-                dynamic_ncols=True,
-            )
-
-    def update(self, spec: RunSpec, info: Mapping[str, Any]) -> None:
-        """One more run finished."""
-        self.done += 1
-        self.iterations += int(info.get("iterations", 0))
-        if self.bar is None:
-            return
-        rate = self.iterations / max(time.perf_counter() - self.t0, 1e-9)
-        self.bar.set_postfix_str(f"{rate:,.0f} it/s", refresh=False)
-        self.bar.update(1)
-        if self.text:  # the pipeline's log keeps a line per computed run, above the bar
-            self.bar.write(
-                f"{self.label}{self.done}/{self.total} done: {spec.label} "
-                f"({float(info.get('wall_time_s', 0.0)):.1f} s)",
-                file=sys.stdout,
-            )
-
-    def close(self) -> None:
-        """Closes the bar, if any."""
-        if self.bar is not None:
-            self.bar.close()
-
-
-def _in_notebook() -> bool:
-    """True inside a Jupyter kernel (where ``tqdm.auto`` draws a widget)."""
-    return "ipykernel" in sys.modules

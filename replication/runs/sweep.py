@@ -29,12 +29,13 @@ import pandas as pd
 
 from replication import files, paths
 from replication.runs import claims, executors, store
+from replication.runs import progress as _progress
 from replication.runs.code_version import CODE_VERSION
 from replication.runs.spec import RunSpec, validate
 from replication.validation import SweepError
 
 #: Environment variable the pipeline sets to the running notebook's name (progress lines).
-LABEL_ENV = "REPLICATION_NOTEBOOK"
+LABEL_ENV = _progress.LABEL_ENV
 #: Environment variable the pipeline sets to its run's id: each run this sweep commits
 #: records it in ``run.json``, so the pipeline's physics floor counts its own runs only.
 PIPELINE_ENV = "REPLICATION_PIPELINE"
@@ -60,7 +61,9 @@ def run_sweep(
             ``address``) is set, else ``local``.
         workers: local processes (default ``$REPLICATION_WORKERS``, else one per core);
             for ``dask`` without a scheduler, the size of the local cluster started.
-        progress: one progress bar for the sweep (runs done, iterations/s, time left).
+        progress: one progress report for the sweep (runs done, iterations/s, time left):
+            a bar in a terminal, plain lines in a log (:mod:`replication.runs.progress`).
+            Run interactively, a sweep estimated to take long warns first.
         label: prefix of the progress lines (default: ``$REPLICATION_NOTEBOOK``).
         address: Dask scheduler address (default ``$DASK_SCHEDULER``).
         client: an existing ``dask.distributed.Client`` (implies ``dask``).
@@ -96,9 +99,11 @@ def run_sweep(
         if kind == "dask" and client is None:
             executors.check_scheduler(address)
         files.ensure_writable(root, "runs")
-    # Under the pipeline (its notebook's name set), a text bar: it goes to make's stderr.
-    text = bool(os.environ.get(LABEL_ENV))
-    bar = executors.Progress(label, len(unique), len(unique) - len(todo), progress, where, text)
+    if todo and progress and _progress.interactive():
+        warning = _progress.long_run_warning(todo, executors.workers(workers))
+        if warning:
+            print(warning, flush=True)
+    bar = _progress.Progress(label, len(unique), len(unique) - len(todo), progress, where)
 
     work = _Computation(root, bar, on_result)
 
@@ -134,7 +139,7 @@ class _Computation:
     back, then the runs another process held waited for (and computed here if it did not
     finish them)."""
 
-    def __init__(self, root: Path, bar: executors.Progress, on_result):
+    def __init__(self, root: Path, bar: _progress.Progress, on_result):
         self.root, self.bar, self.on_result = root, bar, on_result
         self.held: dict[str, files.FileLock] = {}
         self.theirs: list[RunSpec] = []
