@@ -111,10 +111,13 @@ replicate: $(STAMP) $(KERNEL_CONFIG)  ## every notebook into results/ (QUICK=1, 
 		$(PY) -m ipykernel install --sys-prefix --name replication --display-name "replication (.venv)" >/dev/null
 	exec $(PY) -m replication.pipeline $(if $(QUICK),--quick) $(if $(SEEDS),--seeds $(SEEDS)) $(if $(SCENARIO),--scenario $(SCENARIO)) $(if $(EPISODES),--episodes $(EPISODES)) $(if $(ITERATIONS),--iterations $(ITERATIONS)) $(if $(ONLY),--only $(ONLY)) $(if $(WAIT),--wait)
 
-lab: $(STAMP)  ## JupyterLab on notebooks/ (the .py notebooks open as notebooks, kernel 'replication'; as root it says it adds --allow-root)
+# make lab PORT=8899 RESULTS=1: PORT defaults to 8888 here (the viewer's default is 9090).
+RESULTS ?=
+LAB_PORT = $(if $(filter file undefined,$(origin PORT)),8888,$(PORT))
+lab: $(STAMP)  ## JupyterLab on notebooks/ (PORT=, default 8888; RESULTS=1: with the executed notebooks too; kernel 'replication'; as root it adds --allow-root)
 	@$(VENV)/bin/jupyter kernelspec list 2>/dev/null | grep -q '^ *replication ' || \
 		$(PY) -m ipykernel install --sys-prefix --name replication --display-name "replication (.venv)" >/dev/null
-	$(PY) -m replication.outputs.lab --notebook-dir=notebooks
+	$(PY) -m replication.outputs.lab $(if $(RESULTS),--results,--notebook-dir=notebooks) --port=$(LAB_PORT)
 
 WEB ?=
 PORT ?= 9090

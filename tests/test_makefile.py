@@ -57,3 +57,35 @@ def test_the_venv_stamp_is_keyed_on_the_locks_content_not_its_mtime(tmp_path):
     assert "rm -rf .venv" in plan and "pip install" in plan
     digest = hashlib.sha256(lock.read_bytes()).hexdigest()[:16]
     assert f"touch .venv/.installed-{digest}" in plan and digest not in stamp.name
+
+
+def test_make_lab_passes_the_port_and_opens_the_results_folder_on_request():
+    plan = _plan(REPO, "lab")
+    assert "replication.outputs.lab --notebook-dir=notebooks --port=8888" in plan
+    plan = subprocess.run(
+        ["make", "-n", "lab", "PORT=8899", "RESULTS=1"], cwd=REPO, capture_output=True, text=True
+    ).stdout
+    assert "replication.outputs.lab --results --port=8899" in plan
+    assert "--port 9090" in _plan(REPO, "view")  # the viewer keeps its own default
+
+
+def test_the_results_folder_links_the_sources_and_the_executed_notebooks(tmp_path, monkeypatch):
+    from replication import paths
+    from replication.outputs import lab
+
+    results = tmp_path / "results"
+    (results / "notebooks").mkdir(parents=True)
+    (results / "notebooks" / "02_qlearning.ipynb").write_text("{}")
+    monkeypatch.setenv(paths.RESULTS_ENV, str(results))
+    folder = lab.results_folder(tmp_path / "lab")
+    assert (folder / "notebooks" / "02_qlearning.py").is_file()  # the source
+    assert (folder / "executed" / "02_qlearning.ipynb").read_text() == "{}"  # with outputs
+    moved = tmp_path / "other"
+    (moved / "notebooks").mkdir(parents=True)
+    monkeypatch.setenv(paths.RESULTS_ENV, str(moved))
+    lab.results_folder(tmp_path / "lab")  # links replaced, not refused
+    assert (folder / "executed").resolve() == (moved / "notebooks").resolve()
+    monkeypatch.setattr(lab, "results_folder", lambda: tmp_path / "lab")
+    options = lab.lab_options(["--results", "--notebook-dir=notebooks", "--port=8899"])
+    assert options == ["--port=8899", f"--notebook-dir={tmp_path / 'lab'}"]
+    assert lab.lab_options(["--notebook-dir=notebooks"]) == ["--notebook-dir=notebooks"]

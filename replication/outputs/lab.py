@@ -1,6 +1,14 @@
 """``make lab``: JupyterLab on ``notebooks/`` with the project's settings.
 
-``python -m replication.outputs.lab [jupyter lab options]`` (what ``make lab`` runs)
+``python -m replication.outputs.lab [--results] [jupyter lab options]`` (what ``make lab``
+runs; ``make lab PORT=8899 RESULTS=1``)
+
+* ``--results``: the lab opens on :data:`LAB_DIR`, a folder of two links, ``notebooks/``
+  (the sources) and ``executed/`` (the pipeline's executed copies, with their outputs:
+  ``results/notebooks/``, or under ``$REPLICATION_RESULTS``); without it, on the folder
+  ``make lab`` names (``notebooks/``). A notebook run from the lab writes to a scratch
+  results directory unless ``REPLICATION_RESULTS`` is set
+  (:func:`replication.runs.progress.use_scratch_results`);
 
 * run as root (as in a container), adds ``--allow-root`` (JupyterLab refuses root
   without it) and says so on stderr; never silently;
@@ -32,6 +40,8 @@ from pathlib import Path
 from jupyter_server.services.kernels.connection.channels import ZMQChannelsWebsocketConnection
 from tornado import web
 
+from replication import paths
+
 #: JupyterLab settings: the jupytext ``.py`` files open with the notebook viewer.
 LAB_OVERRIDES = {
     "@jupyterlab/docmanager-extension:plugin": {
@@ -44,6 +54,39 @@ SERVER_OPTIONS = (
     "replication.outputs.lab.KernelWebsocketConnection",
     "--MappingKernelManager.transport_encryption=auto",
 )
+
+
+#: The folder ``--results`` opens: links to the sources and to the executed notebooks.
+LAB_DIR = paths.REPO_ROOT / "build" / "lab"
+
+
+def results_folder(folder: str | Path = LAB_DIR) -> Path:
+    """Makes ``folder`` hold two links, ``notebooks`` (the sources) and ``executed`` (the
+    executed notebooks of the results root), replacing older links; returns it. Says so
+    on stderr when no executed notebook exists yet."""
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    executed = paths.executed_notebooks(create=False)
+    for name, target in (("notebooks", paths.NOTEBOOKS), ("executed", executed)):
+        link = folder / name
+        if link.is_symlink():
+            link.unlink()
+        link.symlink_to(target, target_is_directory=True)
+    if not any(executed.glob("*.ipynb")):
+        print(
+            f"no executed notebooks in {executed} yet: `make replicate` (or QUICK=1) writes them",
+            file=sys.stderr,
+        )
+    return folder
+
+
+def lab_options(options: list[str]) -> list[str]:
+    """``options``, with ``--results`` replaced by ``--notebook-dir=<results_folder()>``
+    (and any other ``--notebook-dir`` dropped)."""
+    if "--results" not in options:
+        return list(options)
+    rest = [o for o in options if o != "--results" and not o.startswith("--notebook-dir")]
+    return [*rest, f"--notebook-dir={results_folder()}"]
 
 
 class KernelWebsocketConnection(ZMQChannelsWebsocketConnection):
@@ -109,7 +152,7 @@ def root_options(options: list[str], euid: int | None = None) -> list[str]:
 
 def main(argv: list[str] | None = None) -> None:
     """Writes the overrides if needed, then replaces this process by ``jupyter lab``."""
-    options = root_options(sys.argv[1:] if argv is None else list(argv))
+    options = root_options(lab_options(sys.argv[1:] if argv is None else list(argv)))
     if write_overrides():
         print(f"wrote {overrides_path()}")
     command = lab_command(*options)
