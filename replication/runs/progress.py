@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import math
 import os
+import shutil
 import sys
 import time
 from collections.abc import Mapping, Sequence
@@ -206,8 +207,6 @@ class Progress:
 
 
 def _columns() -> int:
-    """The bar's width: ``$COLUMNS`` (the pipeline passes its terminal's), else 100."""
-    try:
-        return max(40, int(os.environ.get("COLUMNS", "100")))
-    except ValueError:
-        return 100
+    """The bar's width: ``$COLUMNS`` (the pipeline passes its terminal's), else this
+    process's terminal's, else 100."""
+    return max(40, shutil.get_terminal_size((100, 24)).columns)
