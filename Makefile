@@ -3,7 +3,14 @@ SHELL := /bin/bash
 PYTHON ?= python3
 VENV := .venv
 PY := $(VENV)/bin/python
-STAMP := $(VENV)/.installed
+# The venv's stamp is named by environment.lock's content (the first 16 hex digits of its
+# SHA-256): a checkout or `touch` that only changes its mtime rebuilds nothing, a changed lock
+# rebuilds the venv.
+LOCK_HASH := $(shell sha256sum environment.lock 2>/dev/null | cut -c1-16)
+ifeq ($(LOCK_HASH),)
+$(error cannot hash environment.lock (sha256sum missing, or no environment.lock here))
+endif
+STAMP := $(VENV)/.installed-$(LOCK_HASH)
 export MUJOCO_GL ?= egl
 export PYTHONHASHSEED := 0
 export OMP_NUM_THREADS ?= 1
@@ -14,9 +21,9 @@ export MKL_NUM_THREADS ?= 1
 help:  ## list the targets
 	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | sed 's/:.*## /\t/'
 
-# The venv is rebuilt whenever environment.lock is newer than it. Its IPython kernels load
-# replication.parameters as an extension: papermill's injected parameters run only if they
-# are plain `name = literal` lines (README, "Direct papermill").
+# The venv is rebuilt whenever environment.lock's content changes (STAMP). Its IPython
+# kernels load replication.parameters as an extension: papermill's injected parameters run
+# only if they are plain `name = literal` lines (README, "Direct papermill").
 KERNEL_CONFIG := $(VENV)/etc/ipython/ipython_kernel_config.py
 define KERNEL_CONFIG_TEXT
 # Written by the Makefile: papermill's injected parameters are checked before they run.
@@ -24,7 +31,7 @@ c.InteractiveShellApp.extensions.append("replication.parameters")
 endef
 export KERNEL_CONFIG_TEXT
 
-$(STAMP): environment.lock
+$(STAMP):
 	rm -rf $(VENV)
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
@@ -115,10 +122,13 @@ cluster-replicate: $(STAMP) $(KERNEL_CONFIG)  ## `make replicate` (same options)
 		$(PY) -m ipykernel install --sys-prefix --name replication --display-name "replication (.venv)" >/dev/null
 	exec $(PY) -m replication.runs.cluster --workers $(CLUSTER_WORKERS) -- $(PY) -m replication.pipeline $(PIPELINE_ARGS)
 
-lab: $(STAMP)  ## JupyterLab on notebooks/ (the .py notebooks open as notebooks, kernel 'replication'; as root it says it adds --allow-root)
+# make lab PORT=8899 RESULTS=1: PORT defaults to 8888 here (the viewer's default is 9090).
+RESULTS ?=
+LAB_PORT = $(if $(filter file undefined,$(origin PORT)),8888,$(PORT))
+lab: $(STAMP)  ## JupyterLab on notebooks/ (PORT=, default 8888; RESULTS=1: with the executed notebooks too; kernel 'replication'; as root it adds --allow-root)
 	@$(VENV)/bin/jupyter kernelspec list 2>/dev/null | grep -q '^ *replication ' || \
 		$(PY) -m ipykernel install --sys-prefix --name replication --display-name "replication (.venv)" >/dev/null
-	$(PY) -m replication.outputs.lab --notebook-dir=notebooks
+	$(PY) -m replication.outputs.lab $(if $(RESULTS),--results,--notebook-dir=notebooks) --port=$(LAB_PORT)
 
 WEB ?=
 PORT ?= 9090
