@@ -2,8 +2,8 @@
 
 Each ```python block of README.md is saved as a file and run with ``python file.py`` --
 no ``if __name__ == "__main__":`` guard, as snippets have none -- in a scratch directory
-with a scratch ``REPLICATION_RESULTS`` (holding a copy of the committed ``results/trained``
-for a snippet that loads the agents that ship). The sweep snippet starts a process pool: its
+with a scratch ``REPLICATION_RESULTS`` (where tiny agents are shipped first, under the
+names the README loads, for a snippet that loads the agents that ship). The sweep snippet starts a process pool: its
 workers must not run the script again (it hung: the workers re-ran the sweep and waited
 for the parent's runs). The snippets are kept small (a few seconds of training) for it.
 """
@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import os
 import re
-import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -21,6 +20,18 @@ import pytest
 
 REPO = Path(__file__).resolve().parent.parent
 README = REPO / "README.md"
+
+
+#: Ships tiny agents under the names the README loads, as notebooks 02 and 03 do
+#: (``replication.runs.trained.save_trained`` of a finished run).
+SHIP = """
+from replication.runs import spec, sweep, trained
+for name, kind, fields in (("dqn-2x40", "dqn", {"hidden": (40, 40), "prefill": 50}),
+                           ("qlearning-a0.7", "qlearning", {"alpha": 0.7})):
+    s = spec.RunSpec.make(kind, "gazebo", 3, 0, {"max_iterations": 100}, **fields)
+    sweep.run_sweep([s], progress=False)
+    trained.save_trained(name, s)
+"""
 
 
 def snippets() -> list[str]:
@@ -38,11 +49,9 @@ def test_the_readme_has_python_snippets():
 def test_a_readme_snippet_runs_as_a_script(tmp_path, index):
     script = tmp_path / f"snippet_{index}.py"
     script.write_text(snippets()[index])
-    if "load_trained" in snippets()[index]:  # the agents that ship: a copy of results/trained
-        shipped = REPO / "results" / "trained"
-        assert shipped.is_dir(), f"{shipped} is missing: make replicate ships the trained agents"
-        shutil.copytree(shipped, tmp_path / "results" / "trained")
     env = dict(os.environ, REPLICATION_RESULTS=str(tmp_path / "results"), REPLICATION_WORKERS="2")
+    if "load_trained" in snippets()[index]:  # agents shipped as make replicate ships them
+        subprocess.run([sys.executable, "-c", SHIP], cwd=tmp_path, env=env, check=True, timeout=600)
     proc = subprocess.run(
         [sys.executable, str(script)],
         cwd=tmp_path,
