@@ -36,6 +36,8 @@ started) writes to a scratch results directory unless ``REPLICATION_RESULTS`` is
 from __future__ import annotations
 
 import ast
+import atexit
+import logging
 from collections.abc import Mapping
 from typing import Any
 
@@ -192,11 +194,20 @@ def guard_injected(lines: list[str]) -> list[str]:
     return lines
 
 
+def _no_logging_tracebacks_at_exit() -> None:
+    """At a kernel's exit its output streams are closed, and a last log record (asyncio's
+    "Task was destroyed but it is pending" for ipykernel's control task, after a Ctrl-C)
+    would print logging's own ``--- Logging error ---`` traceback: that record is dropped."""
+    logging.raiseExceptions = False
+
+
 def load_ipython_extension(ipython) -> None:
-    """Installs :func:`guard_injected` in a kernel (IPython's extension hook)."""
+    """Installs :func:`guard_injected` in a kernel (IPython's extension hook), and drops
+    log records a kernel's closed streams cannot take at its exit."""
     transformers = ipython.input_transformers_cleanup
     if guard_injected not in transformers:
         transformers.insert(0, guard_injected)
+        atexit.register(_no_logging_tracebacks_at_exit)
 
 
 def check(namespace: Mapping[str, Any] | None = None, /, **params: Any) -> dict[str, Any]:

@@ -258,13 +258,13 @@ def test_notebook_executes_and_writes_its_outputs(name, results):
         gz = match_rows[
             (match_rows["variant"] == "gazebo") & (match_rows["fingerprint"] == "quantum")
         ]
-        assert gz["mean"].iloc[0] == pytest.approx(4.34e-4, rel=0.05)
+        assert gz["median"].iloc[0] == pytest.approx(4.34e-4, rel=0.05)
     if name == "07_report":
         body = (results / "REPORT.md").read_text()
-        assert "| Q1 | Fig. 4 |" in body and "episodes = `3`" in body
-        assert "| command_hold as paper |" in body  # the deviation, measured in these runs
-        assert "| no velocity reset |" in body  # gazebo's mechanisms
-        assert "## Match to the authors' output" in body
+        assert body.splitlines()[2].startswith("> **Smoke test")  # other settings: a banner
+        assert "| Q1 | Q-learning, α 0.7: reaches the maximum" in body  # the claim table
+        assert "| `gazebo, no velocity reset` |" in body  # gazebo's mechanisms, matched
+        assert "## The authors' output as evidence" in body
         claims = pd.read_csv(results / "data/07_claims.csv")
         assert set(claims["verdict"]) == {"inconclusive"}  # one seed decides nothing
     if name == "08_inference":

@@ -170,10 +170,11 @@ def _finish(rec: rr.RecordingStream, file: files.AtomicFile, path: Path, commit:
     except BaseException:
         file.discard()
         raise
-    if commit:
-        file.commit()
-    else:
-        file.discard()
+    try:
+        if commit:
+            file.commit()
+    finally:
+        file.discard()  # no temporary left (after a commit: nothing to do)
 
 
 class Recording:

@@ -96,14 +96,7 @@ def run_sweep(
 
     unique, todo = _plan(specs, root)
     where = executors.describe(kind, len(todo), workers, address, client)
-    if todo:
-        if kind == "dask" and client is None:
-            executors.check_scheduler(address)
-        files.ensure_writable(root, "runs")
-    if todo and progress and _progress.interactive():
-        warning = _progress.long_run_warning(todo, executors.workers(workers))
-        if warning:
-            print(warning, flush=True)
+    _before_compute(todo, kind, address, client, root, workers, progress)
     bar = _progress.Progress(label, len(unique), len(unique) - len(todo), progress, where)
 
     work = _Computation(root, bar, on_result, clock)
@@ -125,6 +118,20 @@ def run_sweep(
         work.clock, label, kind, len(work.computed), len(unique) - len(todo), work.pipeline
     )
     return table
+
+
+def _before_compute(todo, kind, address, client, root: Path, workers, progress: bool) -> None:
+    """What must hold before runs compute (a scheduler that answers, a writable store),
+    and, for a sweep run by hand, the warning of one estimated to take long."""
+    if not todo:
+        return
+    if kind == "dask" and client is None:
+        executors.check_scheduler(address)
+    files.ensure_writable(root, "runs")
+    if progress and _progress.interactive():
+        warning = _progress.long_run_warning(todo, executors.workers(workers))
+        if warning:
+            print(warning, flush=True)
 
 
 def _plan(specs: Sequence[RunSpec], root: Path) -> tuple[dict[str, RunSpec], list[RunSpec]]:
