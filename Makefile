@@ -3,7 +3,14 @@ SHELL := /bin/bash
 PYTHON ?= python3
 VENV := .venv
 PY := $(VENV)/bin/python
-STAMP := $(VENV)/.installed
+# The venv's stamp is named by environment.lock's content (the first 16 hex digits of its
+# SHA-256): a checkout or `touch` that only changes its mtime rebuilds nothing, a changed lock
+# rebuilds the venv.
+LOCK_HASH := $(shell sha256sum environment.lock 2>/dev/null | cut -c1-16)
+ifeq ($(LOCK_HASH),)
+$(error cannot hash environment.lock (sha256sum missing, or no environment.lock here))
+endif
+STAMP := $(VENV)/.installed-$(LOCK_HASH)
 export MUJOCO_GL ?= egl
 export PYTHONHASHSEED := 0
 export OMP_NUM_THREADS ?= 1
@@ -14,8 +21,17 @@ export MKL_NUM_THREADS ?= 1
 help:  ## list the targets
 	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | sed 's/:.*## /\t/'
 
-# The venv is rebuilt whenever environment.lock is newer than it.
-$(STAMP): environment.lock
+# The venv is rebuilt whenever environment.lock's content changes (STAMP). Its IPython
+# kernels load replication.parameters as an extension: papermill's injected parameters run
+# only if they are plain `name = literal` lines (README, "Direct papermill").
+KERNEL_CONFIG := $(VENV)/etc/ipython/ipython_kernel_config.py
+define KERNEL_CONFIG_TEXT
+# Written by the Makefile: papermill's injected parameters are checked before they run.
+c.InteractiveShellApp.extensions.append("replication.parameters")
+endef
+export KERNEL_CONFIG_TEXT
+
+$(STAMP):
 	rm -rf $(VENV)
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
@@ -24,9 +40,12 @@ $(STAMP): environment.lock
 	$(PY) -m ipykernel install --sys-prefix --name replication --display-name "replication (.venv)" >/dev/null
 	touch $@
 
-venv: $(STAMP)  ## create .venv from environment.lock
+$(KERNEL_CONFIG): $(STAMP)
+	mkdir -p $(@D) && printf '%s\n' "$$KERNEL_CONFIG_TEXT" > $@
 
-test: $(STAMP)  ## run the test suite (fast; the README's test command)
+venv: $(STAMP) $(KERNEL_CONFIG)  ## create .venv from environment.lock
+
+test: $(STAMP) $(KERNEL_CONFIG)  ## run the test suite (fast; the README's test command)
 	$(PY) -m pytest -q -n 2 --dist loadgroup -m "not slow and not lab"
 
 test-lab: $(STAMP)  ## a fresh JupyterLab server opens every notebook: no server error, no kernel warning (about a minute)
@@ -46,10 +65,11 @@ format: $(STAMP)  ## ruff format + autofix
 lock:  ## regenerate environment.lock from pyproject.toml
 	$(PYTHON) tools/lock.py
 
-bench: $(STAMP)  ## speed benchmarks (ratios measured side by side; about half an hour)
+bench: $(STAMP)  ## speed benchmarks (ratios measured side by side; about half an hour; run it alone)
+	$(PY) bench/compile_time.py
 	$(PY) bench/env_speed.py
 	$(PY) bench/train_speed.py --scenario learnable
-	$(PY) bench/train_speed.py --scenario original-code
+	$(PY) bench/train_speed.py --scenario gazebo
 
 # Optional engine cross-check (not part of test or replicate): the URDF robot in ODE, the
 # engine Gazebo classic ran (Debian's python3-pyode under the system python), against the
@@ -72,36 +92,64 @@ clean:  ## remove the venv and caches
 # make replicate                 the paper's settings: 1500 episodes x 2000 iterations, 5 seeds
 # make replicate QUICK=1         the same pipeline, small (a few minutes)
 # make replicate SEEDS="0 1 2" SCENARIO=paper
-# With DASK_SCHEDULER=tcp://host:port set, the sweeps run on that Dask cluster.
+# make replicate ONLY=02_qlearning EPISODES=300 ITERATIONS=1000   one notebook, own settings
+# make replicate WAIT=1          wait for a pipeline of other settings on the results dir
+# With DASK_SCHEDULER=tcp://host:port (or tls://) set, the sweeps run on that Dask cluster.
+# The recipe execs the pipeline: it is make's own child, and ends with make (killed, or
+# signalled alone: replication/lifetime.py).
 SEEDS ?=
 SCENARIO ?=
 QUICK ?=
-RRD ?= $(firstword $(sort $(wildcard results/recordings/*.rrd)))
+EPISODES ?=
+ITERATIONS ?=
+ONLY ?=
+WAIT ?=
+RRD ?=
+PIPELINE_ARGS = $(if $(QUICK),--quick) $(if $(SEEDS),--seeds $(SEEDS)) $(if $(SCENARIO),--scenario $(SCENARIO)) $(if $(EPISODES),--episodes $(EPISODES)) $(if $(ITERATIONS),--iterations $(ITERATIONS)) $(if $(ONLY),--only $(ONLY)) $(if $(WAIT),--wait)
 
-replicate: $(STAMP)  ## every notebook into results/ (QUICK=1, SEEDS="0 1", SCENARIO=name)
+replicate: $(STAMP) $(KERNEL_CONFIG)  ## every notebook into results/ (QUICK=1, SEEDS="0 1", SCENARIO=name, ONLY=, EPISODES=, ITERATIONS=, WAIT=1)
 	@$(VENV)/bin/jupyter kernelspec list 2>/dev/null | grep -q '^ *replication ' || \
 		$(PY) -m ipykernel install --sys-prefix --name replication --display-name "replication (.venv)" >/dev/null
-	$(PY) -m replication.pipeline $(if $(QUICK),--quick) $(if $(SEEDS),--seeds $(SEEDS)) $(if $(SCENARIO),--scenario $(SCENARIO))
+	exec $(PY) -m replication.pipeline $(PIPELINE_ARGS)
 
-lab: $(STAMP)  ## JupyterLab on notebooks/ (the .py notebooks open as notebooks, kernel 'replication'; replication/lab.py)
+# The same pipeline on a real Dask cluster of separate processes on this machine: a
+# scheduler on 127.0.0.1 and CLUSTER_WORKERS single-threaded workers of this venv, started
+# for the pipeline and stopped when it ends, however it ends (replication/runs/cluster.py).
+CLUSTER_WORKERS ?= 2
+.PHONY: cluster-replicate
+cluster-replicate: $(STAMP) $(KERNEL_CONFIG)  ## `make replicate` (same options) on a local Dask cluster: `dask scheduler` + CLUSTER_WORKERS=2 `dask worker --nthreads 1`, stopped at the end
 	@$(VENV)/bin/jupyter kernelspec list 2>/dev/null | grep -q '^ *replication ' || \
 		$(PY) -m ipykernel install --sys-prefix --name replication --display-name "replication (.venv)" >/dev/null
-	$(PY) -m replication.lab --notebook-dir=notebooks $(if $(filter 0,$(shell id -u)),--allow-root)
+	exec $(PY) -m replication.runs.cluster --workers $(CLUSTER_WORKERS) -- $(PY) -m replication.pipeline $(PIPELINE_ARGS)
+
+# make lab PORT=8899 RESULTS=1: PORT defaults to 8888 here (the viewer's default is 9090).
+RESULTS ?=
+LAB_PORT = $(if $(filter file undefined,$(origin PORT)),8888,$(PORT))
+lab: $(STAMP)  ## JupyterLab on notebooks/ (PORT=, default 8888; RESULTS=1: with the executed notebooks too; kernel 'replication'; as root it adds --allow-root)
+	@$(VENV)/bin/jupyter kernelspec list 2>/dev/null | grep -q '^ *replication ' || \
+		$(PY) -m ipykernel install --sys-prefix --name replication --display-name "replication (.venv)" >/dev/null
+	$(PY) -m replication.outputs.lab $(if $(RESULTS),--results,--notebook-dir=notebooks) --port=$(LAB_PORT)
 
 WEB ?=
 PORT ?= 9090
-view: $(STAMP)  ## the Rerun viewer on a recording and its blueprint (RRD=path; WEB=1, or no $$DISPLAY: web viewer on 127.0.0.1:PORT)
-	@test -n "$(RRD)" || { echo "no recording: run 'make replicate' first or pass RRD=path.rrd"; exit 1; }
-	$(PY) -m replication.viewer $(if $(WEB),--web) --port $(PORT) $(RRD)
+view: $(STAMP)  ## the Rerun viewer on a recording and its blueprint (RRD=path, default the first under $$REPLICATION_RESULTS or results/; WEB=1, or no $$DISPLAY: web viewer on 127.0.0.1:PORT)
+	$(PY) -m replication.outputs.viewer $(if $(WEB),--web) --port $(PORT) $(if $(RRD),"$(RRD)")
 
-# Optional (not part of test): the web viewer in headless Chromium with software GL
-# (Debian's chromium, installed if missing), a screenshot, and a check it is not blank.
-CHECK_VIEWER_PNG ?= build/check-viewer.png
-check-viewer: $(STAMP)  ## optional: screenshot the web viewer on RRD in headless Chromium (build/check-viewer.png); fails if blank
-	@test -n "$(RRD)" || { echo "no recording: run 'make replicate' first or pass RRD=path.rrd"; exit 1; }
+# Optional (not part of test): every tab of each recording clicked in Rerun's web viewer in
+# headless Chromium with software GL (Debian's chromium, installed if missing); fails
+# unless every time-series view drew lines. A screenshot per tab in CHECK_VIEWER_DIR.
+CHECK_VIEWER_DIR ?= build/check-viewer
+check-viewer: $(STAMP)  ## optional: every tab of RRD (default: every recording) clicked in headless Chromium; fails unless each plot drew lines (screenshots in build/check-viewer/)
 	@command -v chromium >/dev/null 2>&1 || { \
 		echo "installing Debian's chromium"; \
 		SUDO=$$( [ "$$(id -u)" = 0 ] || echo sudo ); \
 		$$SUDO apt-get update -qq && \
 		DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -qq chromium; }
-	$(PY) tools/check_viewer.py $(RRD) --out $(CHECK_VIEWER_PNG)
+	$(PY) tools/check_viewer.py $(if $(RRD),"$(RRD)") --out-dir "$(CHECK_VIEWER_DIR)"
+
+# The authors' DQN beside SB3 DQN and PPO, over seeds (its output is not committed).
+PEERS_SCENARIO ?= learnable
+PEERS_SEEDS ?= 0 1 2 3 4
+.PHONY: peers
+peers: $(STAMP)  ## the authors' DQN vs SB3 DQN and PPO over seeds -> docs/peers/<scenario>.{json,csv,md} (PEERS_SCENARIO=, PEERS_SEEDS=)
+	$(PY) examples/peers.py --scenario $(PEERS_SCENARIO) --seeds $(PEERS_SEEDS) --jobs 2 --out docs/peers

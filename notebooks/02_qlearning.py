@@ -43,10 +43,11 @@ recorded_count: int = 2  # seeds per alpha whose greedy rollout goes into the Re
 written_maximum_iterations: int = 200  # the maximum the paper writes for Q-learning (tex line 74)
 
 # %%
-from replication import figures, files, parameters, paths, recording
+from replication import files, parameters, paths
 from replication.analysis import measures
+from replication.outputs import figures, recording, video
 from replication.paper import experiments, settings
-from replication.runs import sweep
+from replication.runs import sweep, trained
 
 globals().update(parameters.check(globals()))  # the declared parameters, checked; list texts parsed
 setting = settings.FIG4_QLEARNING.but(alphas=tuple(alphas), gamma=gamma)
@@ -61,14 +62,30 @@ files.write_table(table, paths.data() / "02_qlearning_episodes.parquet")
 measures.run_summary(table)
 
 # %% [markdown]
+# ## The trained agents that ship: α 0.7 and 0.8, one per seed, into `results/trained/`
+# (`from replication.agents import load_trained; load_trained("qlearning-a0.7", seed=0)`)
+
+# %%
+for spec in specs:
+    if spec.agent.alpha in (0.7, 0.8):
+        trained.save_trained(f"qlearning-a{spec.agent.alpha:g}", spec)
+
+# %% [markdown]
 # ## Fig. 4 — Rewards for different α, as run and with the authors' moving average
 
 # %%
 for suffix, window in (("", None), ("_moving_average", moving_average or None)):
     fig, summary, per_seed = figures.rewards_vs_episodes(
-        table, hue="alpha", title=setting.caption, cap=iterations, moving_average=window
+        table,
+        hue="alpha",
+        title=setting.caption,
+        cap=iterations,
+        moving_average=window,
+        figure=setting.figure,
     )
     figures.show(fig, setting.stem + suffix, summary, per_seed)
+fig, estimates, outcomes = figures.final_scores(table, hue="alpha", figure=setting.figure)
+figures.show(fig, setting.stem + "_aggregate", estimates, outcomes)
 
 # %% [markdown]
 # ## Fig. 4 again, with every episode capped at the written maximum (200 iterations)
@@ -79,17 +96,28 @@ capped = sweep.run_sweep(
 )
 files.write_table(capped, paths.data() / "02_qlearning_capped_episodes.parquet")
 fig, summary, per_seed = figures.rewards_vs_episodes(
-    capped, hue="alpha", title=setting.caption, cap=written_maximum_iterations
+    capped,
+    hue="alpha",
+    title=setting.caption,
+    cap=written_maximum_iterations,
+    figure=setting.figure,
 )
 figures.show(fig, f"{setting.stem}_cap{written_maximum_iterations}", summary, per_seed)
 measures.run_summary(capped)
 
 # %% [markdown]
-# ## Rerun recording: greedy rollouts of the trained tables, and the learning curves
+# ## Rerun recordings: greedy rollouts of the trained tables; the learning curves apart
 
 # %%
 recorded = [s for s in specs if s.seed in seeds[:recorded_count]]
 with recording.Recording(paths.recordings() / "02_qlearning.rrd") as rec:
     greedy = recording.greedy_rollouts(rec, recorded)
+with recording.Recording(paths.recordings() / "02_qlearning_learning_curves.rrd") as rec:
     rec.learning_curves(table)
 greedy.groupby(["policy", "seed"])["reward"].sum().rename("iterations held")
+
+# %% [markdown]
+# ## A video of the greedy policy: the first α, the first seed (MuJoCo's renderer)
+
+# %%
+video.greedy_video(next(s for s in specs if s.seed == seeds[0]))

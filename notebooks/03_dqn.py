@@ -49,10 +49,11 @@ recorded_count: int = 2  # seeds per configuration whose greedy rollout is recor
 # %%
 import pandas as pd
 
-from replication import agents, figures, files, parameters, paths, recording
+from replication import agents, files, parameters, paths
 from replication.analysis import measures
+from replication.outputs import figures, recording, video
 from replication.paper import experiments, settings
-from replication.runs import sweep
+from replication.runs import sweep, trained
 
 globals().update(parameters.check(globals()))  # the declared parameters, checked; list texts parsed
 runs = {
@@ -69,7 +70,11 @@ runs = {
 
 # %%
 fig, layers = figures.dqn_architecture(
-    {f"{name}: {list(s.hidden)}": agents.DQNConfig(hidden=s.hidden) for name, s in runs.items()}
+    {
+        f"{name}: {list(s.hidden)}": agents.layer_shapes(s.hidden, len(agents.PAPER_ACTIONS))
+        for name, s in runs.items()
+    },
+    scenario,
 )
 figures.show(fig, "fig5_dqn_architecture", layers)
 layers
@@ -87,6 +92,17 @@ for name, table in tables.items():
 measures.run_summary(pd.concat(tables.values(), ignore_index=True))
 
 # %% [markdown]
+# ## The trained agents that ship, one per seed, into `results/trained/`: run 1 at α 0.65
+# (the curve Fig. 6 singles out) and run 2 at α 0.7 (the authors' notebook's)
+
+# %%
+shipped = {"dqn-2x20": ("run1", 0.65), "dqn-2x40": ("run2", 0.7)}
+for name, (run, alpha) in shipped.items():
+    for spec in specs[run]:
+        if spec.agent.alpha == alpha:
+            trained.save_trained(name, spec)
+
+# %% [markdown]
 # ## Fig. 6 — three α with γ 0.999 (run 1); Fig. 7 — the new architecture (run 2)
 #
 # Each as run and with the authors' moving average.
@@ -95,17 +111,31 @@ measures.run_summary(pd.concat(tables.values(), ignore_index=True))
 for name, s in runs.items():
     for suffix, window in (("", None), ("_moving_average", moving_average or None)):
         fig, summary, per_seed = figures.rewards_vs_episodes(
-            tables[name], hue="alpha", title=s.caption, cap=iterations, moving_average=window
+            tables[name],
+            hue="alpha",
+            title=s.caption,
+            cap=iterations,
+            moving_average=window,
+            figure=s.figure,
         )
         figures.show(fig, s.stem + suffix, summary, per_seed)
+    fig, estimates, outcomes = figures.final_scores(tables[name], hue="alpha", figure=s.figure)
+    figures.show(fig, s.stem + "_aggregate", estimates, outcomes)
 
 # %% [markdown]
-# ## Rerun recording: greedy rollouts with their Q values, and the learning curves
+# ## Rerun recordings: greedy rollouts with their Q values; the learning curves apart
 
 # %%
 recorded = [s for name in runs for s in specs[name] if s.seed in seeds[:recorded_count]]
 with recording.Recording(paths.recordings() / "03_dqn.rrd") as rec:
     greedy = recording.greedy_rollouts(rec, recorded)
+with recording.Recording(paths.recordings() / "03_dqn_learning_curves.rrd") as rec:
     for table in tables.values():
         rec.learning_curves(table)
 greedy.groupby(["policy", "seed"])["reward"].sum().rename("iterations held")
+
+# %% [markdown]
+# ## A video of each network's greedy policy: its first α, the first seed (MuJoCo's renderer)
+
+# %%
+[video.greedy_video(next(s for s in specs[name] if s.seed == seeds[0])) for name in runs]

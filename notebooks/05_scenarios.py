@@ -40,13 +40,17 @@ episodes: int = 1500  # training episodes per run (paper: 1500)
 iterations: int = 2000  # iteration cap per episode -> scenario max_iterations (paper: 2000)
 compared_scenarios: list = []  # registered scenarios to compare (empty: all of them)
 ablation_bases: list = ["gazebo", "learnable"]  # scenarios whose mechanisms are undone in turn
+claim_scenarios: list = ["gazebo", "paper", "original-code", "learnable"]  # the claims' worlds
 moving_average: int = 100  # the authors' smoothing window (0: off)
 recorded_count: int = 1  # seeds per learner and variant rolled out in the recording
 
 # %%
-from replication import figures, files, parameters, paths, recording, scenarios
+from replication import files, parameters, paths
 from replication.analysis import measures
+from replication.outputs import figures, recording
 from replication.paper import experiments
+from replication.runs import sweep
+from replication.world import scenarios
 
 globals().update(parameters.check(globals()))  # the declared parameters, checked; list texts parsed
 {base: scenarios.ABLATIONS[base] for base in ablation_bases}
@@ -62,6 +66,13 @@ files.write_table(table, paths.data() / "05_scenarios_episodes.parquet")
 summary = measures.run_summary(table)
 files.write_table(summary, paths.data() / "05_scenarios_summary.csv")
 summary
+
+# %% [markdown]
+# ## Compute: the paper's runs (Figs. 4, 6, 7) in every scenario the report judges its claims in
+
+# %%
+for sc in claim_scenarios:
+    sweep.run_sweep(experiments.paper_specs(sc, seeds, episodes, iterations))
 
 # %% [markdown]
 # ## Rewards vs episodes, per learner (rows) and variant (columns; more than six variants are rows instead): the registered scenarios, then each ablation
@@ -80,9 +91,13 @@ for stem, variants in groups.items():
             moving_average=window,
         )
         figures.show(fig, stem + suffix, curves, per_seed)
+    fig, estimates, outcomes = figures.final_scores_grid(
+        table[table["variant"].isin(variants)], row="learner", col="variant"
+    )
+    figures.show(fig, stem + "_aggregate", estimates, outcomes)
 
 # %% [markdown]
-# ## Rerun recording: a greedy rollout of each learner under each variant, and the learning curves
+# ## Rerun recordings: a greedy rollout of each learner under each variant; the learning curves apart
 #
 # One tab per learner, in it one tab per variant (the runs are the cached ones above).
 
@@ -98,5 +113,6 @@ with recording.Recording(paths.recordings() / "05_scenarios.rrd") as rec:
     greedy = recording.greedy_rollouts(
         rec, [spec for spec, _ in recorded], names=[name for _, name in recorded]
     )
+with recording.Recording(paths.recordings() / "05_scenarios_learning_curves.rrd") as rec:
     logged = rec.learning_curves(table, group=("learner", "variant"))
 greedy.groupby("policy", sort=False)["reward"].sum().rename("iterations held")

@@ -16,12 +16,15 @@ import jupytext
 import pandas as pd
 import pytest
 
-from replication import paths, pipeline, recording, scenarios
+from replication import paths, pipeline
+from replication.outputs import recording
 from replication.paper import experiments, settings
+from replication.world import scenarios
 
 pytestmark = pytest.mark.xdist_group("notebooks")
 
 TINY = {"scenario": "gazebo", "seeds": [0], "episodes": 3, "iterations": 100}
+NOTEBOOKS = pipeline.NOTEBOOKS
 REQUIRED = ("scenario", "seeds", "episodes", "iterations")
 
 
@@ -44,19 +47,32 @@ OUTPUTS = {
         *_fig("fig4_qlearning", seeds=True),
         *_fig("fig4_qlearning_moving_average", seeds=True),
         *_fig("fig4_qlearning_cap200", seeds=True),
+        *_fig("fig4_qlearning_aggregate", seeds=True),
         "data/02_qlearning_episodes.parquet",
         "data/02_qlearning_capped_episodes.parquet",
         "recordings/02_qlearning.rrd",
         "recordings/02_qlearning.rbl",  # its blueprint
+        "recordings/02_qlearning_learning_curves.rrd",
+        "recordings/02_qlearning_learning_curves.rbl",
+        "videos/qlearning_alpha_0.7_gazebo_seed0.mp4",  # the first alpha's greedy policy
+        "trained/qlearning-a0.7/seed-0/state.npz",  # the agents that ship
+        "trained/qlearning-a0.8/seed-0/config.json",
     ],
     "03_dqn": [
         *_fig("fig5_dqn_architecture"),
         *_fig("fig6_dqn_run1", seeds=True),
         *_fig("fig7_dqn_run2", seeds=True),
         *_fig("fig7_dqn_run2_moving_average", seeds=True),
+        *_fig("fig7_dqn_run2_aggregate", seeds=True),
         "data/03_dqn_run1_episodes.parquet",
         "recordings/03_dqn.rrd",
         "recordings/03_dqn.rbl",  # its blueprint
+        "recordings/03_dqn_learning_curves.rrd",
+        "recordings/03_dqn_learning_curves.rbl",
+        "videos/dqn_20x20_gamma_0.999_alpha_0.65_gazebo_seed0.mp4",  # each network's
+        "videos/dqn_40x40_gamma_0.9_alpha_0.7_gazebo_seed0.mp4",
+        "trained/dqn-2x20/seed-0/state.pt",  # the agents that ship
+        "trained/dqn-2x40/seed-0/config.json",
     ],
     "04_controllers": [
         *_fig("fig8_controllers", seeds=True),
@@ -74,22 +90,38 @@ OUTPUTS = {
         *_fig("fig_scenarios", seeds=True),
         *_fig("fig_ablation_gazebo", seeds=True),
         *_fig("fig_ablation_learnable", seeds=True),
+        *_fig("fig_ablation_gazebo_aggregate", seeds=True),
         "data/05_scenarios_episodes.parquet",
         "data/05_scenarios_summary.csv",
         "recordings/05_scenarios.rrd",
         "recordings/05_scenarios.rbl",  # its blueprint
+        "recordings/05_scenarios_learning_curves.rrd",
+        "recordings/05_scenarios_learning_curves.rbl",
     ],
     "06_authors_world": [
         *_fig("fig_authors_prefill"),
         *_fig("fig_authors_log"),
-        "data/06_match_values.parquet",
+        *_fig("fig_authors_latency_gazebo"),
+        "data/06_prefill_values.parquet",
+        "data/06_log_values.parquet",
         "data/06_match.csv",
+        "data/06_match_headline.json",
+        "data/06_joint_log.csv",
+        "data/06_draw_rates.csv",
     ],
     "07_report": [
         "REPORT.md",
         "data/07_claims.csv",
         "recordings/learning_curves.rrd",
         "recordings/learning_curves.rbl",
+    ],
+    "08_inference": [
+        *_fig("fig_posterior"),
+        *_fig("fig_posterior_predictive"),
+        "data/08_posterior.parquet",
+        "data/08_posterior_summary.csv",
+        "data/08_predictive.csv",
+        "data/08_abc_generations.csv",
     ],
 }
 
@@ -113,7 +145,7 @@ def _cells(name: str):
 
 
 # --- static checks: thin notebooks -----------------------------------------------------------
-@pytest.mark.parametrize("name", pipeline.NOTEBOOKS)
+@pytest.mark.parametrize("name", NOTEBOOKS)
 def test_notebook_is_thin(name):
     cells = _cells(name)
     tagged = [c for c in cells if "parameters" in c.metadata.get("tags", [])]
@@ -148,7 +180,7 @@ def _defaults(name: str) -> dict:
 def test_notebook_defaults_are_the_papers_settings():
     """The parameters cells repeat the settings as literals (papermill needs them): the
     same values as :mod:`replication.paper.settings`, the one definition."""
-    for name in pipeline.NOTEBOOKS:
+    for name in NOTEBOOKS:
         d = _defaults(name)
         assert d["episodes"] == settings.EPISODES and d["iterations"] == settings.ITERATIONS
     q = _defaults("02_qlearning")
@@ -161,7 +193,7 @@ def test_notebook_defaults_are_the_papers_settings():
 
 
 # --- execution -------------------------------------------------------------------------------
-@pytest.mark.parametrize("name", pipeline.NOTEBOOKS)
+@pytest.mark.parametrize("name", NOTEBOOKS)
 def test_notebook_executes_and_writes_its_outputs(name, results):
     out = pipeline.execute(name, TINY, stream=False, timeout=600)
     assert out == results / "notebooks" / f"{name}.ipynb"
@@ -183,15 +215,19 @@ def test_notebook_executes_and_writes_its_outputs(name, results):
         fig4 = pd.read_csv(results / "figures/fig4_qlearning.csv")
         assert list(fig4.columns) == [
             "alpha",
+            "scenario",
             "episode",
+            "iqm",
+            "iqm_lo",
+            "iqm_hi",
             "mean",
-            "ci_lo",
-            "ci_hi",
-            "n_seeds",
             "median",
+            "n_seeds",
         ]
+        assert (fig4["scenario"] == "gazebo").all()
         merged = fig4.merge(table, on=["alpha", "episode"])
-        assert (merged["mean"] == merged["return"]).all()  # one seed: the mean is the run
+        assert (merged["iqm"] == merged["return"]).all()  # one seed: the IQM is the run
+        assert (merged["mean"] == merged["return"]).all()
     if name == "04_controllers":
         summary = pd.read_csv(results / "data/04_controllers_summary.csv")
         assert {"PID", "fuzzy P", "LQR (authors)"} <= set(summary["controller"])
@@ -222,15 +258,30 @@ def test_notebook_executes_and_writes_its_outputs(name, results):
         gz = match_rows[
             (match_rows["variant"] == "gazebo") & (match_rows["fingerprint"] == "quantum")
         ]
-        assert gz["mean"].iloc[0] == pytest.approx(4.34e-4, rel=0.05)
+        assert gz["median"].iloc[0] == pytest.approx(4.34e-4, rel=0.05)
     if name == "07_report":
         body = (results / "REPORT.md").read_text()
-        assert "| Q1 | Fig. 4 |" in body and "episodes = `3`" in body
-        assert "| command_hold as paper |" in body  # the deviation, measured in these runs
-        assert "| no velocity reset |" in body  # gazebo's mechanisms
-        assert "## Match to the authors' output" in body
+        assert body.splitlines()[2].startswith("> **Smoke test")  # other settings: a banner
+        assert "| Q1 | Q-learning, α 0.7: reaches the maximum" in body  # the claim table
+        assert "| `gazebo, no velocity reset` |" in body  # gazebo's mechanisms, matched
+        assert "## The authors' output as evidence" in body
         claims = pd.read_csv(results / "data/07_claims.csv")
         assert set(claims["verdict"]) == {"inconclusive"}  # one seed decides nothing
+    if name == "08_inference":
+        from replication.paper import inference  # imports pyabc: only here
+
+        post = pd.read_parquet(results / "data/08_posterior.parquet")
+        assert list(post.columns) == [*inference.PARAMETERS, "weight"]
+        assert len(post) == inference.QUICK.population  # TINY's 3 episodes: the QUICK budget
+        assert post["weight"].sum() == pytest.approx(1.0)
+        summary = pd.read_csv(results / "data/08_posterior_summary.csv")
+        assert list(summary["parameter"]) == list(inference.PARAMETERS)
+        assert (summary["ci_lo"] <= summary["median"]).all()
+        assert (summary["median"] <= summary["ci_hi"]).all()
+        pred = pd.read_csv(results / "data/08_predictive.csv")
+        assert set(pred["statistic"]) == set(inference.STATISTICS)
+        assert (pred["draws"] <= inference.QUICK.draws).all()
+        assert pred["percentile"].between(0, 100).all()
 
 
 @pytest.mark.parametrize(

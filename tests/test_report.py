@@ -12,12 +12,15 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from replication import paths, scenarios
+from replication import paths
 from replication.analysis import measures, stats
 from replication.analysis.stats import Interval, verdict
 from replication.outputs import provenance, report
 from replication.paper import claims as paper_claims
 from replication.paper import discrepancies, experiments, verdicts
+from replication.runs import store
+from replication.runs.code_version import CODE_VERSION
+from replication.world import scenarios
 
 CAP = 100  # fixture runs use a 100-iteration cap: the paper's rewards scale by 100/2000
 EPISODES = 1500
@@ -284,52 +287,70 @@ def test_identical_across_finds_parameters_without_effect(training):
 
 
 # --- the document ---------------------------------------------------------------------------
+def _data(claims, **kw) -> report.ReportData:
+    settings = {
+        "scenario": "learnable",
+        "seeds": [0, 1, 2],
+        "episodes": EPISODES,
+        "iterations": CAP,
+    }
+    return report.ReportData(claims=claims, settings={**settings, **kw.pop("settings", {})}, **kw)
+
+
 def test_report_markdown(training, rollouts, tmp_path):
     claims = verdicts.evaluate_claims(training, rollouts, n_boot=500, iterations=CAP)
-    controllers = experiments.rollout_summary(rollouts)
+    claims["scenario"] = "learnable"
+    controllers = experiments.rollout_summary(rollouts).assign(scenario="learnable")
     runs = pd.DataFrame({"wall_time_s": [2.0, 3.0], "iterations": [1000, 4000], "host": ["a", "a"]})
     prov = provenance.provenance(
         [0, 1, 2], runs, {"notebooks": {"02_qlearning": 12.0}, "total_s": 30.0}
     )
-    text = report.build(
-        claims,
-        training,
-        controllers,
-        {"scenario": "learnable", "seeds": [0, 1, 2], "episodes": EPISODES, "iterations": CAP},
-        prov,
-        figures=[paths.results() / "figures" / "fig4_qlearning.png"],
-    )
-    path = report.write(text, tmp_path / "REPORT.md")
+    fig = paths.results() / "figures" / "fig4_qlearning.png"
+    data = _data(claims, training=training, controllers=controllers, prov=prov, figures=[fig])
+    path = report.write(report.build(data), tmp_path / "REPORT.md")
     body = path.read_text()
-    assert body.startswith("# Replication report")
-    n = {v: list(EXPECTED.values()).count(v) for v in stats.VERDICTS}
-    assert (
-        f"**Verdicts:** {n['reproduced']} reproduced, {n['not reproduced']} not reproduced, "
-        f"{n['inconclusive']} inconclusive, of {len(EXPECTED)} (claim, scenario) pairs." in body
-    )
+    lines = body.splitlines()
+    assert lines[0].startswith("# Replication report")
+    # the first screen: the headline, then one row per claim in the primary scenario
+    first = "\n".join(lines[:60])
+    assert "## In short" in first and "## The paper's claims in `learnable`" in first
     for cid in EXPECTED:
-        assert re.search(rf"^\| {cid} \|", body, re.M), cid
-    q1 = next(line for line in body.splitlines() if line.startswith("| Q1 | Fig. 4 |"))
-    assert q1.endswith("| 151 [101, 201] **reproduced** |")  # the `learnable` block
-    assert "| scenario | reproduced | not reproduced | inconclusive |" in body
+        assert re.search(rf"^\| {re.escape(cid)} \| ", body, re.M), cid
+    q1 = next(line for line in lines if line.startswith("| Q1 | Q-learning"))
+    assert "| reproduced |" in q1 and "151 [101, 201] against <= 400" in q1
+    assert all(len(line) <= 200 for line in lines if not line.startswith("|"))  # prose is wrapped
+    # the per-scenario table keeps a value per cell
+    header = next(line for line in lines if line.startswith("| # | scenario | measure"))
+    assert header.startswith(
+        "| # | scenario | measure | holds if | mean | CI low | CI high | seeds | verdict |"
+    )
     # The discrepancy table has one column per registered scenario, read from the registry.
-    header = next(line for line in body.splitlines() if line.startswith("| item |"))
+    header = next(line for line in lines if line.startswith("| item |"))
     for name in scenarios.REGISTRY:
         assert f"`{name}`" in header
-    row = next(line for line in body.splitlines() if line.startswith("| pitch the agents read"))
+    row = next(line for line in lines if line.startswith("| pitch the agents read"))
     cells = [c.strip() for c in row.strip("|").split("|")]
     cols = [c.strip() for c in header.strip("|").split("|")]
     for name, sc in scenarios.REGISTRY.items():
         assert cells[cols.index(f"`{name}`")] == sc.pitch_reading
     assert len(discrepancies.DISCREPANCIES) >= 12
+    assert "shared/reference" not in body  # every source is inside the repository
     # Provenance: the lock's hash, the machine, the sweep's speed.
     lock_hash = hashlib.sha256(paths.ENVIRONMENT_LOCK.read_bytes()).hexdigest()
     assert f"environment lock sha256: `{lock_hash}`" in body
     assert re.search(r"git commit: `[0-9a-f]{40}", body)
-    assert "sweep: 2 runs, 5.0 s of compute, 5000 iterations, 1000 iterations/s" in body
-    assert "pipeline: 02_qlearning 12 s; total 30 s" in body
-    assert "[fig4_qlearning.png](figures/fig4_qlearning.png)" in body
-    assert "| PID | 3 | 100 | 100 |" in body
+    assert "sweep: 2 runs, 5 s of compute, 5000 iterations, 1000 iterations/s" in body
+    assert "pipeline: 02_qlearning 12 s" in body
+    assert "![Fig. 4: Rewards for different α](figures/fig4_qlearning.png)" in body
+    assert "The paper: *Rewards for different α*" in body
+    assert "| learnable | PID | 3 | 100 | 100 |" in body
+    assert "Smoke test" not in body
+
+
+def test_a_report_of_other_settings_opens_with_a_smoke_test_banner(training, rollouts):
+    claims = verdicts.evaluate_claims(training, rollouts, n_boot=200, iterations=CAP)
+    body = report.build(_data(claims, settings={"quick": True}))
+    assert "> **Smoke test" in "\n".join(body.splitlines()[:4])
 
 
 def test_the_deviations_of_learnable_are_stated_from_the_ablation_runs(training, rollouts):
@@ -350,14 +371,14 @@ def test_the_deviations_of_learnable_are_stated_from_the_ablation_runs(training,
         | {"median_in_authors_range": [False]}
     )
     claims = verdicts.evaluate_claims(training, rollouts, n_boot=200, iterations=CAP)
-    body = report.build(claims, ablations={"learnable": ablation}, timing=timing)
+    body = report.build(_data(claims, ablations={"learnable": ablation}, timing=timing))
     assert (
         "| command_hold as paper | Q-learning | command_hold | 0 | 0.1 | 5/5 | 99 | 0/5 | never |"
         in body
     )
     assert "28-215" in body and "| paper | 1 | 12 | False |" in body
     # Without runs, no number is claimed.
-    assert "(no ablation runs given)" in report.build(claims, ablations={"learnable": None})
+    assert "(no ablation runs)" in report.build(_data(claims, ablations={"learnable": None}))
 
 
 def test_the_physics_floor_counts_the_runs_computed_in_this_pipeline_run(tmp_path):
@@ -366,9 +387,11 @@ def test_the_physics_floor_counts_the_runs_computed_in_this_pipeline_run(tmp_pat
     for key, t, steps in committed:  # the last one was committed before the pipeline started
         d = root / key
         d.mkdir(parents=True)
-        (d / "meta.json").write_text("{}")
-        info = {"committed_unix": t, "physics_steps": steps, "workers": 2}
-        (d / "run.json").write_text(json.dumps(info))
+        info = {"committed_unix": t, "physics_steps": steps, "workers": 2, "code": CODE_VERSION}
+        data = json.dumps(info).encode()
+        (d / "run.json").write_bytes(data)
+        meta = {"key": key, "files": {"run.json": store._checksum(data)}}  # vouches for it
+        (d / "meta.json").write_text(json.dumps({**meta, "digest": store._self_digest(meta)}))
     log = {"bare_step_us": 4.0, "started_unix": 50.0}
     fl = provenance.floor(log, wall_s=12.0, root=root)
     assert (fl["physics_steps"], fl["workers"], fl["runs"]) == (4_000_000, 2, 2)
@@ -389,28 +412,6 @@ def test_the_physics_floor_counts_the_runs_computed_in_this_pipeline_run(tmp_pat
     md.write_text("## Provenance\n\n- physics floor: 1 s (old); wall/floor: 9.00\n- packages: x\n")
     assert report.update_floor(fl, md)
     assert md.read_text() == f"## Provenance\n\n- {line}\n- packages: x\n"
-
-
-def test_bare_step_timing_is_a_few_microseconds():
-    b = provenance.bare_step_us("learnable", iterations=2000, rounds=1)
-    assert 0.1 < b < 1000.0
-
-
-@pytest.mark.parametrize("scenario", ["learnable", "gazebo"])
-def test_the_bare_replay_is_the_physics_training_simulated(scenario):
-    e, episodes, zero = provenance.recorded_physics(scenario, 3000)
-    assert zero == (scenario == "gazebo")
-    assert len(episodes) >= 3
-    # each replayed episode ends where training's did, bit for bit
-    for start, targets, end in episodes[:3]:
-        assert targets
-        provenance.replay(e, [(start, targets, end)], zero)
-        assert np.array_equal(e.physics.data.qpos, end)
-    # without the velocity reset the replay would be other physics
-    if zero:
-        start, targets, end = episodes[0]
-        provenance.replay(e, [(start, targets, end)], False)
-        assert not np.array_equal(e.physics.data.qpos, end)
 
 
 def test_provenance_calls_a_change_to_results_no_uncommitted_change(tmp_path, monkeypatch):
@@ -438,10 +439,27 @@ def test_the_pipeline_finishes_the_reports_floor_line_when_it_ran_the_report(tmp
     monkeypatch.setenv(paths.RESULTS_ENV, str(tmp_path))
     ran, finished = [], []
     monkeypatch.setattr(pipeline, "execute", lambda name, settings, stream=True: ran.append(name))
-    monkeypatch.setattr(pipeline.provenance, "bare_step_us", lambda scenario: 4.0)
+    monkeypatch.setattr(pipeline.speed, "bare_step_us", lambda scenario: 4.0)
     monkeypatch.setattr(pipeline.provenance, "floor", lambda log, wall_s: {"wall_s": wall_s})
     monkeypatch.setattr(pipeline.report, "update_floor", lambda fl: finished.append(fl) or True)
     pipeline.run(pipeline.PAPER_SETTINGS, only=[pipeline.REPORT_NOTEBOOK])
     assert ran == [pipeline.REPORT_NOTEBOOK] and len(finished) == 1
     pipeline.run(pipeline.PAPER_SETTINGS, only=[pipeline.NOTEBOOKS[0]])
     assert len(finished) == 1  # without the report there is no line to finish
+
+
+def test_the_shares_of_seeds_read_k_over_n_with_their_interval():
+    from replication.outputs.report import evidence
+
+    base = {"variant": ["gazebo"], "seeds": [30], "rate": [0.1], "wilson_lo": [0.0346]}
+    joint = pd.DataFrame({**base, "recipe": ["2x40"], "like": [3], "wilson_hi": [0.256]})
+    rates = pd.DataFrame({**base, "id": ["D2"], "episodes": [200], "satisfy": [3]})
+    rates["wilson_hi"] = 0.256
+    data = _data(pd.DataFrame(), joint=joint, rates=rates)
+    j = "\n".join(evidence.joint_section(data))
+    r = "\n".join(evidence.rates_section(data))
+    for text, first in ((j, "| gazebo | 2x40 | 3/30 |"), (r, "| gazebo | D2 | 200 | 3/30 |")):
+        row = next(line for line in text.splitlines() if line.startswith("| gazebo"))
+        assert row.startswith(first), row
+        assert "0.1" in row and "0.0346" in row and "0.256" in row
+    assert evidence.joint_section(_data(pd.DataFrame())) == []

@@ -8,7 +8,9 @@ import socket
 import subprocess
 import sys
 import textwrap
+from pathlib import Path
 
+import numpy as np
 import pandas as pd
 import pytest
 
@@ -345,3 +347,41 @@ def test_episode_columns_match_the_training_table():
     spec = RunSpec.make("dqn", "learnable", 2, 0, loss="huber")
     cols = spec.columns
     assert cols["agent_loss"] == "huber" and "loss" not in cols
+
+
+def test_a_cached_runs_greedy_rollout_is_the_live_agents_bit_for_bit(tmp_path, monkeypatch):
+    from replication import env, rollout, train
+    from replication.runs import spec as spec_mod
+    from replication.runs import store, sweep
+
+    monkeypatch.setenv("REPLICATION_RESULTS", str(tmp_path))
+    for kind, fields in (("qlearning", {"alpha": 0.7}), ("dqn", {"hidden": (8, 8), "prefill": 50})):
+        s = spec_mod.RunSpec.make(kind, "learnable", 30, 3, {"max_iterations": 200}, **fields)
+        sweep.run_sweep([s], progress=False)
+        live = train.run(s.agent, s.scenario, s.episodes, s.seed).policy()
+        cached = store.load_policy(s)
+        a = rollout.rollout(env.load(s.scenario, seed=0), live, seed=11)
+        b = rollout.rollout(env.load(s.scenario, seed=0), cached, seed=11)
+        pd.testing.assert_frame_equal(a, b)
+        if kind == "qlearning":  # the trained pi, not the first arg-max of Q
+            assert np.array_equal(cached.pi, live.pi)
+
+
+def test_a_sweep_holds_the_locks_of_the_runs_in_flight_only(tmp_path):
+    """Each run's lock is taken when its batch goes to a worker and released once it is
+    committed (it held one lock file open per run before any computed: issue 20)."""
+    from replication.runs import pool
+
+    root = tmp_path / "runs"
+    specs = grid("qlearning", seeds=list(range(12)), vary={"alpha": [0.7, 0.8]}, **TINY)
+    locks = str(root / store.LOCKS)
+    most = []
+
+    def held(spec, run_dir):
+        fds = Path("/proc/self/fd")
+        targets = [os.readlink(fds / fd) for fd in os.listdir(fds) if (fds / fd).is_symlink()]
+        most.append(sum(t.startswith(locks) for t in targets))
+
+    table = sweep.run_sweep(specs, root=root, workers=2, progress=False, on_result=held)
+    assert table["key"].nunique() == 24 and len(most) == 24
+    assert 1 <= max(most) <= pool.IN_FLIGHT * 2  # Q-learning batches hold one run each

@@ -4,7 +4,7 @@ Each figure's runs are built here from its :mod:`~replication.paper.settings` re
 notebook and the report ask for the same runs (the same keys) and the second finds them in
 the store. Fig. 8's rollouts (the classical controllers of the authors' earlier paper
 beside a model-based LQR and the trained DQN) are written by notebook 04 to
-:func:`rollouts_path` for each scenario it is given; the report (notebook 06) reads them
+:func:`rollouts_path` for each scenario it is given; the report (notebook 07) reads them
 back with :func:`fig8_rollouts` and computes only what is missing.
 """
 
@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from replication import controllers, files, parameters, paths, scenarios
+from replication import controllers, files, model_lqr, parameters, paths
 from replication import env as env_mod
 from replication.agents import STANDARD_DQN
 from replication.analysis import measures
@@ -33,6 +33,7 @@ from replication.rollout import rollout
 from replication.runs import store
 from replication.runs.spec import RunSpec, grid
 from replication.runs.sweep import run_sweep
+from replication.world import scenarios
 
 #: The learners compared across scenarios (notebook 05): the best of each family at the
 #: paper's settings, and the DQN again with the standard options. The first two are also
@@ -104,7 +105,7 @@ def trained_policies(runs: Sequence[RunSpec]) -> dict[int, Any]:
 # --- scenarios and the ablation of `learnable` -----------------------------------------------
 def ablations(base: str = "learnable") -> dict[str, dict[str, Any]]:
     """``base`` as is, then with each of its mechanisms undone in turn
-    (:data:`replication.scenarios.ABLATIONS`).
+    (:data:`replication.world.scenarios.ABLATIONS`).
 
     Returns:
         variant label -> scenario overrides of ``base``: ``{"gazebo": {}, "gazebo, no
@@ -169,12 +170,15 @@ def run_scenarios(
     iterations: int | None,
     bases: Sequence[str] = ("gazebo", "learnable"),
     learners: Mapping[str, tuple[str, dict[str, Any]]] | None = None,
+    compute: bool = True,
     **sweep_kwargs,
 ) -> pd.DataFrame:
     """Notebook 05's runs: the tidy table with ``learner`` and ``variant`` columns first
-    (``learners``: only these, else :func:`scenario_specs`' choice)."""
+    (``learners``: only these, else :func:`scenario_specs`' choice); ``compute=False``
+    reads them from the store and computes none (a missing run is an error)."""
     triples = scenario_specs(names, seeds, episodes, iterations, learners, bases)
-    done = run_sweep([s for s, _, _ in triples], **sweep_kwargs)
+    specs_ = [s for s, _, _ in triples]
+    done = run_sweep(specs_, **sweep_kwargs) if compute else store.load_table(specs_)
     frames = []
     for spec, learner, variant in triples:  # one run may serve two variants: copy its rows
         t = done[done["key"] == spec.key].reset_index(drop=True)
@@ -187,12 +191,12 @@ def run_scenarios(
 
 
 # --- controllers (Fig. 8) ---------------------------------------------------------------------
-def controller_policies(e: env_mod.BalanceEnvironment, model_lqr: bool = True) -> list:
+def controller_policies(e: env_mod.BalanceEnvironment, with_model_lqr: bool = True) -> list:
     """PID, fuzzy P and LQR with the authors' gains, and the model-based LQR for ``e``."""
     policies = [controllers.PID(), controllers.FuzzyP(), controllers.AuthorsLQR()]
-    if model_lqr:
+    if with_model_lqr:
         try:
-            policies.append(controllers.ModelLQR(e))
+            policies.append(model_lqr.ModelLQR(e))
         except (ValueError, RuntimeError, ArithmeticError, np.linalg.LinAlgError) as err:
             warnings.warn(f"model LQR unavailable in {e.scenario.name}: {err}", stacklevel=2)
     return policies
@@ -214,7 +218,7 @@ def controller_rollouts(
         iterations: the iteration cap (scenario override ``max_iterations``).
         learned: seed -> a trained greedy policy to roll out beside the controllers
             (e.g. from :func:`trained_policies`).
-        recording: a :class:`replication.recording.Recording` to log the rollouts to.
+        recording: a :class:`replication.outputs.recording.Recording` to log the rollouts to.
         record_seeds: the seeds logged to ``recording`` (default: all).
 
     Returns:
