@@ -131,8 +131,9 @@ match.match_counts(table)
 # ## The log as a whole: how often a seed's log is like the authors'
 
 # %%
+latency_logs = draws.log_values(latency_runs, iterations)  # its `gazebo` is already in logs
 joint = match.joint_log_match(
-    pd.concat([logs, draws.log_values(latency_runs, iterations)], ignore_index=True)
+    pd.concat([logs, latency_logs[~latency_logs["variant"].isin(logs["variant"])]])
 )
 files.write_table(joint, paths.data() / "06_joint_log.csv")
 joint

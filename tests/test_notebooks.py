@@ -259,6 +259,10 @@ def test_notebook_executes_and_writes_its_outputs(name, results):
             (match_rows["variant"] == "gazebo") & (match_rows["fingerprint"] == "quantum")
         ]
         assert gz["median"].iloc[0] == pytest.approx(4.34e-4, rel=0.05)
+        joint = pd.read_csv(results / "data/06_joint_log.csv")
+        from replication.paper import draws
+
+        assert (joint["seeds"] <= len(draws.SEEDS)).all()  # each seed counted once
     if name == "07_report":
         body = (results / "REPORT.md").read_text()
         assert body.splitlines()[2].startswith("> **Smoke test")  # other settings: a banner
