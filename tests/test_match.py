@@ -86,6 +86,9 @@ def test_the_joint_log_match_counts_seeds_like_the_authors_on_every_fingerprint(
     out = match.joint_log_match(pd.DataFrame(rows)).iloc[0]
     assert (out["like"], out["seeds"]) == (3, 10)
     assert out["wilson_lo"] < 0.3 < out["wilson_hi"]
+    twice = pd.DataFrame([*rows, rows[0]])  # seed 0's prefix beside its full log
+    with pytest.raises(match.MatchError, match="seed 0 twice in w / r"):
+        match.joint_log_match(twice)
 
 
 def test_match_table_labels_verdicts_and_discrimination():

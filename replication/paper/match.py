@@ -295,8 +295,23 @@ def headline(table: pd.DataFrame, variant: str = "gazebo", recipe: str = "2x40")
 def joint_log_match(logs: pd.DataFrame, fingerprints: Sequence[str] = EARLY_LOG) -> pd.DataFrame:
     """Per variant and recipe: how many seeds' logs are like the authors' on every one of
     ``fingerprints`` at once (:func:`like_authors`), of how many, with a Wilson 95 %
-    interval of that probability."""
+    interval of that probability. A seed is one draw: a log table that holds a seed twice
+    for one variant and recipe (e.g. a run's 200-episode prefix beside its full log) is
+    refused, since its count would say more seeds than were drawn.
+
+    Raises:
+        MatchError: an unknown fingerprint name, or a seed twice in one variant and recipe.
+    """
     check_names(fingerprints)
+    if "seed" in logs and logs.duplicated(["variant", "recipe", "seed"]).any():
+        twice = logs[logs.duplicated(["variant", "recipe", "seed"], keep=False)]
+        first = twice.iloc[0]
+        fail(
+            MatchError,
+            "logs",
+            f"seed {int(first['seed'])} twice in {first['variant']} / {first['recipe']}",
+            "one log per seed, variant and recipe",
+        )
     authors = evidence.authors_fingerprints()
     rows = []
     for (variant, recipe), g in logs.groupby(["variant", "recipe"], sort=False):
