@@ -4,7 +4,10 @@ The same sweep of N tiny runs (Q-learning, ``learnable``), each time into an emp
 directory, on
 
   (a) local, 1 worker   (in this process: a single worker runs the batches in-process)
-  (b) local, 2 workers  (the spawn pool of :mod:`replication.runs.pool`)
+  (b) local, 2 workers, cold  (the spawn pool of :mod:`replication.runs.pool`, started
+                         by this sweep)
+  (b') local, 2 workers, warm (the same pool, kept from (b): as every later sweep of a
+                         notebook or script uses it)
   (c) Dask, 1 worker    (a real cluster of separate processes: ``dask scheduler`` and
                          ``dask worker --nthreads 1``, :class:`replication.runs.cluster.Cluster`)
   (d) Dask, 2 workers
@@ -12,8 +15,9 @@ directory, on
 Each cluster is started (and its workers registered) and warmed by an untimed sweep of one
 tiny run per worker before the clock starts: a Dask worker imports the package and loads
 the compiled loops once per cluster, as under the pipeline, whose cluster outlives its
-sweeps. A local pool is started by every sweep (spawn, import, the compiled loops' cache
-loaded), so (b) pays that in its time, as each sweep of the pipeline does; (a) does not.
+sweeps. A local pool is started by a process's first sweep (spawn, import, the compiled
+loops' cache loaded) and kept warm for its later ones: (b) pays the start, (b') does not,
+nor does (a).
 The sweep's own connection to the scheduler is timed, as under the pipeline. It prints each
 configuration's wall time, the speed-up from 1 to 2 workers of each executor, and Dask's
 overhead per run against local workers, (T_dask - T_local) / N: submission, the specs out,
@@ -31,7 +35,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from replication.runs import cluster, sweep
+from replication.runs import cluster, pool, sweep
 from replication.runs.spec import grid
 
 
@@ -55,7 +59,7 @@ def main() -> None:
     args = ap.parse_args()
     n = args.runs
     seeds = list(range(n))
-    configs = ("local 1", "local 2", "dask 1", "dask 2")
+    configs = ("local 1", "local 2 cold", "local 2 warm", "dask 1", "dask 2")
     times: dict[str, list[float]] = {c: [] for c in configs}
     trained: dict[str, list[float]] = {c: [] for c in configs}
     with tempfile.TemporaryDirectory(prefix="cluster-speed-") as tmp:
@@ -68,10 +72,10 @@ def main() -> None:
                 episodes=args.episodes,
                 iterations=args.iterations,
             )
-            out = {
-                "local 1": timed(specs, Path(tmp), "l1", executor="local", workers=1),
-                "local 2": timed(specs, Path(tmp), "l2", executor="local", workers=2),
-            }
+            out = {"local 1": timed(specs, Path(tmp), "l1", executor="local", workers=1)}
+            pool.close()  # (b) starts its pool; (b') reuses it
+            out["local 2 cold"] = timed(specs, Path(tmp), "l2c", executor="local", workers=2)
+            out["local 2 warm"] = timed(specs, Path(tmp), "l2w", executor="local", workers=2)
             for w in (1, 2):
                 with cluster.Cluster(workers=w) as c:
                     warm = grid("qlearning", scenario="learnable", seeds=[10_000 + 10 * r + i for i in range(w)],
@@ -90,14 +94,19 @@ def main() -> None:
     for c in configs:
         own = statistics.median(trained[c])
         print(
-            f"  {c} worker{'s' if c.endswith('2') else ''}: {t[c]:7.2f} s "
-            f"({t[c] / n:.3f} s per run; the runs' own training {own:.2f} s)"
+            f"  {c}: {t[c]:7.2f} s ({t[c] / n:.3f} s per run; the runs' own training {own:.2f} s)"
         )
     print("speed-up 1 -> 2 workers:")
-    print(f"  local: {t['local 1'] / t['local 2']:.2f}x   dask: {t['dask 1'] / t['dask 2']:.2f}x")
-    print("Dask against local, same workers (wall ratio; overhead per run):")
+    print(
+        f"  local, cold pool: {t['local 1'] / t['local 2 cold']:.2f}x   "
+        f"local, warm pool: {t['local 1'] / t['local 2 warm']:.2f}x   "
+        f"dask: {t['dask 1'] / t['dask 2']:.2f}x"
+    )
+    start = t["local 2 cold"] - t["local 2 warm"]
+    print(f"a local pool's start (cold - warm): {start:.2f} s, paid once per process")
+    print("Dask against local (warm pool), same workers (wall ratio; overhead per run):")
     for w in (1, 2):
-        d, loc = t[f"dask {w}"], t[f"local {w}"]
+        d, loc = t[f"dask {w}"], t["local 1" if w == 1 else "local 2 warm"]
         print(
             f"  {w} worker{'s' if w > 1 else ''}: {d / loc:.2f}x; {(d - loc) / n * 1e3:+.0f} ms per run"
         )

@@ -5,7 +5,8 @@ recipe together, so their updates are one batched computation; Q-learning runs o
 one). :func:`compute_batch` trains a batch in lockstep and returns each run's files'
 bytes; it is what every executor calls, in whatever process, and each run is then
 committed on its own. A run's numbers do not depend on its batch. ``local`` runs on a ``ProcessPoolExecutor`` (``spawn``
-context) with one worker per core, or in-process when there is a single run or a single
+context) with one worker per core, kept warm from one sweep of a process to the next
+(:mod:`replication.runs.pool`), or in-process when there is a single run or a single
 worker; ``dask`` submits to ``dask.distributed.Client(address)``, the address from
 ``DASK_SCHEDULER`` (e.g. ``tcp://10.0.0.5:8786``) unless given, or to a local cluster.
 With ``DASK_SCHEDULER`` set, the default executor is ``dask``. Specs cross a process

@@ -13,10 +13,19 @@ itself to its parent (:func:`replication.lifetime.die_with_parent`). :func:`run_
 hands the pool at most :data:`IN_FLIGHT` batches per worker at a time, each passed through
 ``start`` just before it is submitted (the sweep locks its runs there), and kills the
 workers if it is interrupted, so none goes on computing.
+
+The pool is kept warm: a process starts it once, at its first sweep that needs one, and
+every later sweep of the same number of workers reuses it, so the workers' imports (torch,
+MuJoCo, dm_control) and the compiled loops' loading are paid once per process (a notebook
+kernel, a script), not once per sweep. It is closed at exit (:func:`close`), replaced when
+another number of workers is asked for, and dropped when it breaks (a worker killed) or
+its sweep is interrupted. A worker keeps nothing from one batch to the next that decides
+a number: each batch builds its environments and learners from its specs.
 """
 
 from __future__ import annotations
 
+import atexit
 import contextlib
 import multiprocessing.context
 import multiprocessing.popen_spawn_posix
@@ -27,6 +36,8 @@ import types
 from collections import deque
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
+from dataclasses import dataclass
 from typing import Any
 
 from replication import lifetime
@@ -89,6 +100,55 @@ def _worker_start(parent: int) -> None:
     lifetime.die_with_parent(parent)
 
 
+@dataclass
+class WarmPool:
+    """A process pool kept for later sweeps, with the context that started its workers."""
+
+    workers: int
+    executor: ProcessPoolExecutor
+    context: PackageContext
+    owner: int  # the pid of the process that started it (a forked child starts its own)
+    sweeps: int = 0  # how many sweeps it has served
+
+
+_warm: WarmPool | None = None
+
+
+def warm(n: int) -> WarmPool:
+    """This process's pool of ``n`` workers: the warm one when it has ``n``, else a new one
+    (the old one closed first)."""
+    global _warm
+    if _warm is not None and _warm.owner != os.getpid():
+        _warm = None  # a forked child's copy of its parent's pool: not ours to use or close
+    if _warm is not None and _warm.workers == n:
+        return _warm
+    close()
+    ctx = PackageContext()
+    life = {"initializer": _worker_start, "initargs": (os.getpid(),)}
+    executor = ProcessPoolExecutor(max_workers=n, mp_context=ctx, **life)
+    _warm = WarmPool(n, executor, ctx, os.getpid())
+    return _warm
+
+
+def current() -> WarmPool | None:
+    """The warm pool of this process, if there is one."""
+    return _warm
+
+
+def close(kill: bool = False) -> None:
+    """Closes the warm pool, if any: its workers finish and exit (``kill``: at once)."""
+    global _warm
+    w, _warm = _warm, None
+    if w is None or w.owner != os.getpid():
+        return
+    if kill:
+        w.context.kill()
+    w.executor.shutdown(wait=not kill, cancel_futures=True)
+
+
+atexit.register(close)
+
+
 def run_batches(
     fn: Callable[[list[Any]], Any],
     work: Sequence[Sequence[Any]],
@@ -97,35 +157,51 @@ def run_batches(
     done: Callable[[Sequence[Any], Any, BaseException | None], None],
     encode: Callable[[Any], Any] = lambda x: x,
 ) -> None:
-    """Runs ``fn([encode(item)...])`` for each batch of ``work`` on ``n`` workers.
+    """Runs ``fn([encode(item)...])`` for each batch of ``work`` on the warm pool of ``n``
+    workers (:func:`warm`).
 
     Each batch goes through ``start`` just before it is submitted (what it returns is
     what runs; an empty batch is skipped), at most :data:`IN_FLIGHT` x ``n`` at a time, and
     ``done(batch, result, error)`` is called in this process as each finishes. If this
-    process is interrupted meanwhile, the workers are killed before the error goes on.
+    process is interrupted meanwhile, the workers are killed (and the pool dropped) before
+    the error goes on; a pool that broke (a worker died) is dropped after its sweep.
     """
-    ctx = PackageContext()
-    life = {"initializer": _worker_start, "initargs": (os.getpid(),)}
+    w = warm(n)
+    w.sweeps += 1
     queue = deque(work)
-    with ProcessPoolExecutor(max_workers=n, mp_context=ctx, **life) as pool:
-        pending: dict[Future, Sequence[Any]] = {}
+    pending: dict[Future, Sequence[Any]] = {}
+    broken = False
 
-        def fill() -> None:
-            while queue and len(pending) < IN_FLIGHT * n:
-                batch = start(queue.popleft())
-                if batch:
-                    pending[pool.submit(fn, [encode(item) for item in batch])] = batch
-
+    def submit(args: list[Any]) -> Future:
+        nonlocal w
         try:
+            return w.executor.submit(fn, args)
+        except BrokenProcessPool:
+            if pending:  # it broke during this sweep: the error goes on
+                raise
+            close(kill=True)  # it broke while it waited (a worker killed): a new one
+            w = warm(n)
+            w.sweeps += 1
+            return w.executor.submit(fn, args)
+
+    def fill() -> None:
+        while queue and len(pending) < IN_FLIGHT * n:
+            batch = start(queue.popleft())
+            if batch:
+                pending[submit([encode(item) for item in batch])] = batch
+
+    try:
+        fill()
+        while pending:
+            finished, _ = wait(pending, return_when=FIRST_COMPLETED)
+            for fut in finished:
+                batch = pending.pop(fut)
+                err = fut.exception()
+                broken = broken or isinstance(err, BrokenProcessPool)
+                done(batch, None if err is not None else fut.result(), err)
             fill()
-            while pending:
-                finished, _ = wait(pending, return_when=FIRST_COMPLETED)
-                for fut in finished:
-                    batch = pending.pop(fut)
-                    err = fut.exception()
-                    done(batch, None if err is not None else fut.result(), err)
-                fill()
-        except BaseException:
-            ctx.kill()
-            pool.shutdown(wait=False, cancel_futures=True)
-            raise
+    except BaseException:
+        close(kill=True)
+        raise
+    if broken:
+        close(kill=True)
