@@ -75,6 +75,11 @@ PIDS = (
 )
 
 
+def _interruptible() -> None:
+    """In the child: Ctrl-C as at a terminal, even when the tests run as a background job."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _runner(hold: float) -> subprocess.Popen:
     return subprocess.Popen(
         [
@@ -92,6 +97,7 @@ def _runner(hold: float) -> subprocess.Popen:
         text=True,
         env={**os.environ, "HOLD": str(hold)},
         start_new_session=True,
+        preexec_fn=_interruptible,
     )
 
 

@@ -404,6 +404,12 @@ def uninterrupted(tmp_path_factory):
     return comparable(sweep.run_sweep(_pipeline_specs(), root=root, workers=1, progress=False))
 
 
+def _interruptible() -> None:
+    """In the child: Ctrl-C as at a terminal, even when the tests run as a background job
+    (whose shell starts every child with SIGINT ignored, inherited by what they start)."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 class Pipeline:
     """``python -m replication.pipeline`` in its own session, its output collected."""
 
@@ -419,6 +425,7 @@ class Pipeline:
             stderr=subprocess.STDOUT,
             text=True,
             start_new_session=True,
+            preexec_fn=_interruptible,
         )
         self.lines: list[str] = []
         self._reader = threading.Thread(target=self._read, daemon=True)
@@ -608,6 +615,7 @@ class Make(Pipeline):
             stderr=subprocess.STDOUT,
             text=True,
             start_new_session=True,
+            preexec_fn=_interruptible,
         )
         self.lines = []
         self._reader = threading.Thread(target=self._read, daemon=True)
@@ -1067,7 +1075,7 @@ def test_ctrl_c_of_a_sweep_script_leaves_no_worker_and_no_worker_traceback(tmp_p
     script.write_text(_INTERRUPTED_SCRIPT)
     proc = subprocess.Popen(
         [PY, str(script)], cwd=tmp_path, env=_env(results), stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE, text=True, start_new_session=True,
+        stderr=subprocess.PIPE, text=True, start_new_session=True, preexec_fn=_interruptible,
     )  # fmt: skip
     assert proc.stdout.readline().strip() == "sweeping"
     marker = f"REPLICATION_RESULTS={results}"
