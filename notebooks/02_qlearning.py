@@ -114,7 +114,7 @@ with recording.Recording(paths.recordings() / "02_qlearning.rrd") as rec:
     greedy = recording.greedy_rollouts(rec, recorded)
 with recording.Recording(paths.recordings() / "02_qlearning_learning_curves.rrd") as rec:
     rec.learning_curves(table)
-greedy.groupby(["policy", "seed"])["reward"].sum().rename("iterations held")
+recording.greedy_summary(greedy)
 
 # %% [markdown]
 # ## A video of the greedy policy: the first α, the first seed (MuJoCo's renderer)

@@ -132,7 +132,7 @@ with recording.Recording(paths.recordings() / "03_dqn.rrd") as rec:
 with recording.Recording(paths.recordings() / "03_dqn_learning_curves.rrd") as rec:
     for table in tables.values():
         rec.learning_curves(table)
-greedy.groupby(["policy", "seed"])["reward"].sum().rename("iterations held")
+recording.greedy_summary(greedy)
 
 # %% [markdown]
 # ## A video of each network's greedy policy: its first α, the first seed (MuJoCo's renderer)

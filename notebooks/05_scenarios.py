@@ -115,4 +115,4 @@ with recording.Recording(paths.recordings() / "05_scenarios.rrd") as rec:
     )
 with recording.Recording(paths.recordings() / "05_scenarios_learning_curves.rrd") as rec:
     logged = rec.learning_curves(table, group=("learner", "variant"))
-greedy.groupby("policy", sort=False)["reward"].sum().rename("iterations held")
+recording.greedy_summary(greedy)

@@ -45,7 +45,7 @@ def q_episode(agent, e, episode: int, episodes: int, commands: list | None = Non
             commands.append(cfg.actions[a])
         x, out, truncated = e.advance(cfg.actions[a], training=True)
         if out:
-            if length - 1 <= agent.target:  # the total reward so far
+            if length - 1 <= agent.goal_return:  # the total reward so far
                 agent.update(s, a, cfg.penalty, None)
             break
         s2 = agent.disc(x, e.pitch_rate())
@@ -72,7 +72,7 @@ def dqn_episode(agent, e, episode: int, episodes: int):
         a = agent.greedy(x) if network else a
         x2, out, truncated = e.advance(cfg.actions[a], network=network, training=True)
         if out:
-            if length - 1 <= agent.target:
+            if length - 1 <= agent.goal_return:
                 agent.memory.add(x, a, cfg.penalty, x2, True)
             break
         agent.memory.add(x, a, 1.0, x2, False)

@@ -113,9 +113,9 @@ def test_the_episode_loop_equals_algorithm_1_step_by_step(scenario, fields):
     assert e1.physics.steps_taken() == e2.physics.steps_taken()
 
 
-def test_target_met_means_no_penalty():
+def test_goal_return_met_means_no_penalty():
     # Algorithm 1: leaving the limit after the total reward exceeded Target: no update.
-    ag = qagent(target=1.0)
+    ag = qagent(goal_return=1.0)
     e = env_mod.load("learnable", seed=0)
     lengths = [ag.run_episode(e, ep, 20)[0] for ep in range(20)]
     assert min(lengths) > 2  # every episode passed its target before leaving

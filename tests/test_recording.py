@@ -425,14 +425,50 @@ def _curve_tabs(n_scenarios: int) -> rrb.Container:
     return blueprint.learning_curves(panels).root_container
 
 
-def test_many_learning_curves_go_in_a_tab_per_learner_then_per_scenario():
-    root = _curve_tabs(4)  # 16 views: a tab per learner, each one grid of 8
+def test_many_learning_curves_go_in_a_tab_per_learner_then_pages_of_scenarios():
+    root = _curve_tabs(3)  # 6 views per learner: a tab per learner, each one grid of 6
     assert isinstance(root, rrb.Tabs) and [t.name for t in root.contents] == [
         "Q-learning",
         "DQN 2×40 γ 0.9",
     ]
-    assert all(isinstance(t, rrb.Grid) and len(t.contents) == 8 for t in root.contents)
-    root = _curve_tabs(10)  # 20 views per learner: past SECTION_MAX, a tab per scenario
+    assert all(isinstance(t, rrb.Grid) and len(t.contents) == 6 for t in root.contents)
+    root = _curve_tabs(10)  # 20 views per learner: pages of three whole scenarios (6 views)
     q = root.contents[0]
-    assert isinstance(q, rrb.Tabs) and [t.name for t in q.contents] == [f"s{k}" for k in range(10)]
-    assert all(len(g.contents) == 2 for g in q.contents)  # the two alphas of a scenario
+    assert isinstance(q, rrb.Tabs)
+    assert [t.name for t in q.contents] == ["s0 … s2", "s3 … s5", "s6 … s8", "s9"]
+    assert [len(g.contents) for g in q.contents] == [6, 6, 6, 2]  # a scenario's alphas together
+
+
+def test_greedy_episodes_follow_until_enough_iterations_are_logged(tmp_path, monkeypatch):
+    """A policy that falls fast is logged over several episodes, so its plots draw lines:
+    the first from the run's seed, the next ones the same session's next tilts."""
+    from replication import rollout
+    from replication.runs import spec as spec_mod
+    from replication.runs import store, sweep
+    from replication.world.scenarios import GAZEBO_MECHANISMS
+
+    monkeypatch.setenv("REPLICATION_RESULTS", str(tmp_path))
+    fast_fall = GAZEBO_MECHANISMS["no velocity reset"] | {"max_iterations": 200}
+    spec = spec_mod.RunSpec.make("qlearning", "gazebo", 5, 1, fast_fall)
+    sweep.run_sweep([spec], progress=False)
+    with recording.Recording(tmp_path / "one.rrd") as rec:
+        one = recording.greedy_rollouts(rec, [spec], min_iterations=1)
+    with recording.Recording(tmp_path / "many.rrd") as rec:
+        many = recording.greedy_rollouts(rec, [spec], min_iterations=40, max_episodes=6)
+    assert one["episode"].unique().tolist() == [0]
+    policy = store.load_policy(spec)
+    e = env.load(spec.scenario, seed=1)
+    expected = [rollout.rollout(e, policy, seed=1).drop(columns="q_values")]
+    while sum(map(len, expected)) < 40 and len(expected) < 6:
+        expected.append(rollout.rollout(e, policy).drop(columns="q_values"))
+    assert len(expected) > 1  # this policy falls within 40 iterations: the case in point
+    assert many["episode"].nunique() == len(expected)
+    for k, table in enumerate(expected):
+        got = many[many["episode"] == k][table.columns].reset_index(drop=True)
+        pd.testing.assert_frame_equal(got, table, check_like=True)
+    summary = recording.greedy_summary(many)
+    assert summary["episodes logged"].tolist() == [len(expected)]
+    assert summary["first episode: iterations held"].tolist() == [int(expected[0]["reward"].sum())]
+    for field_name in ("min_iterations", "max_episodes"):
+        with pytest.raises(ValueError, match=field_name):
+            recording.greedy_rollouts(rec, [spec], **{field_name: 0})

@@ -9,6 +9,10 @@ checks the tidy tables committed under ``results/data`` against the new store.
 
     python tools/compare_runs.py /tmp/old-results/runs results/runs --data results/data
 
+A configuration field renamed between the versions is mapped with ``--rename
+OLD=NEW`` (dotted: ``agent.target=agent.goal_return``), applied to the old store's
+configurations before pairing.
+
 Prints one line per difference and a summary; exits 1 if any run differs or is missing.
 """
 
@@ -40,13 +44,36 @@ def _identity(config: dict) -> str:
     return json.dumps({k: v for k, v in config.items() if k != "code"}, sort_keys=True)
 
 
-def index(root: Path) -> dict[str, Path]:
-    """Run identity -> run directory, for every complete run of a store."""
+def renamed(config: dict, renames: dict[str, str]) -> dict:
+    """``config`` with each dotted field ``old`` of ``renames`` moved to its new name.
+
+    Raises:
+        KeyError: a field to rename is absent (the mapping does not fit this store).
+    """
+    out = json.loads(json.dumps(config))
+    for old, new in renames.items():
+        *head, leaf = old.split(".")
+        *new_head, new_leaf = new.split(".")
+        src = out
+        for part in head:
+            src = src[part]
+        value = src.pop(leaf)
+        dst = out
+        for part in new_head:
+            dst = dst.setdefault(part, {})
+        dst[new_leaf] = value
+    return out
+
+
+def index(root: Path, renames: dict[str, str] | None = None) -> dict[str, Path]:
+    """Run identity -> run directory, for every complete run of a store (its configs
+    renamed first with ``renames``)."""
     out = {}
     for d in sorted(root.iterdir()):
         spec = d / "spec.json"
         if (d / "meta.json").is_file() and spec.is_file():
-            out[_identity(json.loads(spec.read_text())["config"])] = d
+            config = json.loads(spec.read_text())["config"]
+            out[_identity(renamed(config, renames or {}))] = d
     return out
 
 
@@ -61,9 +88,9 @@ def _table(d: Path) -> pd.DataFrame:
     return pd.read_parquet(io.BytesIO((d / "episodes.parquet").read_bytes()))[EPISODE_COLUMNS]
 
 
-def compare(old: Path, new: Path) -> tuple[int, int, list[str]]:
+def compare(old: Path, new: Path, renames=None) -> tuple[int, int, list[str]]:
     """(runs compared, runs identical, differences)."""
-    a, b = index(old), index(new)
+    a, b = index(old, renames), index(new)
     problems = [
         f"missing in {new}: {json.loads(k)['kind']} run {a[k].name}"
         for k in sorted(set(a) - set(b))
@@ -82,9 +109,9 @@ def compare(old: Path, new: Path) -> tuple[int, int, list[str]]:
     return len(set(a) & set(b)), same, problems
 
 
-def check_data_by_config(data: Path, old: Path, new: Path) -> tuple[int, list[str]]:
+def check_data_by_config(data: Path, old: Path, new: Path, renames=None) -> tuple[int, list[str]]:
     """The committed tidy tables against the new store, runs found by the old store's keys."""
-    a, b = index(old), index(new)
+    a, b = index(old, renames), index(new)
     old_by_key = {d.name: k for k, d in a.items()}
     problems, n = [], 0
     for f in sorted(data.glob("*_episodes.parquet")):
@@ -112,13 +139,27 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("old", type=Path, help="the run store of the old code")
     p.add_argument("new", type=Path, help="the run store of the new code")
     p.add_argument("--data", type=Path, help="committed tidy tables (results/data) to check too")
+    p.add_argument(
+        "--rename",
+        action="append",
+        default=[],
+        metavar="OLD=NEW",
+        help="a config field renamed since the old store, dotted (agent.target=agent.goal_return)",
+    )
     a = p.parse_args(argv)
-    n, same, problems = compare(a.old, a.new)
+    renames = {}
+    for item in a.rename:
+        old, sep, new = item.partition("=")
+        if not sep or not old or not new:
+            p.error(f"--rename takes OLD=NEW (dotted field names), got {item!r}")
+        renames[old] = new
+    n, same, problems = compare(a.old, a.new, renames)
     print(
-        f"runs in {a.old}: {len(index(a.old))}; compared: {n}; tables and states identical: {same}"
+        f"runs in {a.old}: {len(index(a.old, renames))}; compared: {n}; "
+        f"tables and states identical: {same}"
     )
     if a.data is not None:
-        m, more = check_data_by_config(a.data, a.old, a.new)
+        m, more = check_data_by_config(a.data, a.old, a.new, renames)
         print(
             f"run tables in {a.data}/*_episodes.parquet: {m}; identical to the new store: {m - len(more)}"
         )

@@ -92,9 +92,10 @@ class LearnerConfig:
 
     penalty: float = -100.0
     """Reward on leaving the limit (paper: -100)."""
-    target: float | None = None
-    """The algorithms' ``Target``: no penalty once the episode's total reward exceeds it.
-    Not stated in the paper; ``None`` means the iteration cap (the penalty always applies)."""
+    goal_return: float | None = None
+    """The algorithms' ``Target`` (named so here: "target" is the update's): no penalty once
+    the episode's total reward exceeds it. Not stated in the paper; ``None`` means the
+    iteration cap (the penalty always applies)."""
     actions: tuple[float, ...] = PAPER_ACTIONS
     """Wheel velocities, m/s (paper's 10)."""
     exploration: Exploration = field(default_factory=Exploration)
@@ -105,7 +106,7 @@ class LearnerConfig:
         "alpha": ALPHA,
         "gamma": GAMMA,
         "penalty": Number(),
-        "target": OrNone(Number()),
+        "goal_return": OrNone(Number()),
         "actions": ListOf(Number(), min_len=2),
         "exploration": InstanceOf(Exploration, "an Exploration or a dict of its fields"),
     }
@@ -133,15 +134,15 @@ class Episode:
         epsilon: float,
         number: int,
         episodes: int,
-        target: float,
+        goal_return: float,
     ):
         self.env, self.rng, self.n_actions = e, rng, len(cfg.actions)
-        self.record = np.zeros(1, loops.EPISODE).view(np.recarray)
-        ep = self.ep = self.record[0]
+        self.record = loops.record_array(loops.EPISODE)
+        ep = self.ep = loops.fields(self.record)
         ex = cfg.exploration
         ep.eps = ex.episode_start(number, episodes, epsilon)
         ep.shrink = ex.per_random_action
-        ep.target, ep.penalty = target, cfg.penalty
+        ep.goal, ep.penalty = goal_return, cfg.penalty
         ep.k = RANDOM_CHUNK
         ep.x = e.reset_reading()
         self.u = np.empty(RANDOM_CHUNK)
@@ -154,12 +155,12 @@ class Episode:
         learner's greedy actions are a network's, whose iterations the world may draw
         apart); returns the status. An episode that ended leaves physics paused, as the
         authors' loop does."""
-        state, ep = self.env.state, self.ep
+        state, k, paused = self.env.state, self.record["k"], self.record["paused"]
         while True:
-            if ep.k == RANDOM_CHUNK:
+            if k[0] == RANDOM_CHUNK:
                 self.u[:] = self.rng.random(RANDOM_CHUNK)
                 self.ra[:] = self.rng.integers(0, self.n_actions, RANDOM_CHUNK)
-                ep.k = 0
+                k[0] = 0
             state.ensure_draws(network)
             status = loop(
                 state.record, state.physics, self.record, self.u, self.ra, self.commands, *arrays
@@ -167,7 +168,7 @@ class Episode:
             if status != loops.RUNNING:
                 state.end_episode()
                 return int(status)
-            if ep.paused:
+            if paused[0]:
                 return int(status)
 
     def outcome(self) -> tuple[int, bool, bool]:

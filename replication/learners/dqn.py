@@ -258,7 +258,7 @@ class DQNAgent:
             generator = torch.Generator().manual_seed(int(rng.integers(2**63)))
         self.memory = Replay(cfg.memory)
         self.epsilon = cfg.exploration.start
-        self.target = float(max_iterations if cfg.target is None else cfg.target)
+        self.goal_return = float(max_iterations if cfg.goal_return is None else cfg.goal_return)
         self.limit = limit
         self.loss = float("nan")
         self.steps = 0
@@ -300,7 +300,7 @@ class DQNAgent:
         cfg = self.cfg
         if episode == 0 and cfg.prefill:
             self.prefill(e)
-        run = Episode(e, cfg, self.rng, self.epsilon, episode, episodes, self.target)
+        run = Episode(e, cfg, self.rng, self.epsilon, episode, episodes, self.goal_return)
         run.ep.per_step = bool(cfg.updates_per_step)
         m = self.memory
         while True:

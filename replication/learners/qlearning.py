@@ -79,8 +79,8 @@ class Discretiser:
     """
 
     def __init__(self, cfg: QLearningConfig):
-        self.table = np.zeros(1, loops.QTABLE).view(np.recarray)
-        t = self.table[0]
+        self.table = loops.record_array(loops.QTABLE)
+        t = loops.fields(self.table)
         t.alpha, t.gamma, t.watkins = cfg.alpha, cfg.gamma, cfg.update_rule == "watkins"
         t.lo = -cfg.pitch_range
         t.inv_w = cfg.pitch_bins / (2.0 * cfg.pitch_range)
@@ -104,7 +104,7 @@ class QLearningAgent:
         self.q = np.zeros((n_s, n_a))
         self.pi = rng.integers(0, n_a, n_s).astype(np.int64)
         self.epsilon = cfg.exploration.start
-        self.target = float(max_iterations if cfg.target is None else cfg.target)
+        self.goal_return = float(max_iterations if cfg.goal_return is None else cfg.goal_return)
         self.loss = float("nan")
 
     def update(self, s: int, a: int, reward: float, s_next: int | None) -> None:
@@ -116,7 +116,7 @@ class QLearningAgent:
 
     def run_episode(self, e, episode: int, episodes: int) -> tuple[int, bool, bool]:
         """One training episode on environment ``e``; returns (length, terminated, truncated)."""
-        run = Episode(e, self.cfg, self.rng, self.epsilon, episode, episodes, self.target)
+        run = Episode(e, self.cfg, self.rng, self.epsilon, episode, episodes, self.goal_return)
         run.ep.s = self.disc(run.ep.x, e.pitch_rate())
         run.run(loops.q_episode, self.disc.table, self.q, self.pi, self.disc.edges)
         self.epsilon = float(run.ep.eps)

@@ -13,8 +13,9 @@ lie on ``episode``, so a tab of either kind beside the other would stay empty.
   wheel speeds, and the Q values (a taller plot, so that its ten-line legend fits).
 * **Learning curves** (:func:`learning_curves`): a view per configuration, each seed's
   return (or its moving average) one line; more than :data:`GRID_MAX` configurations go in
-  a tab per section (per learner), each a grid, or past :data:`SECTION_MAX` views a tab
-  per scenario of grids.
+  a tab per section (per learner), each a grid; past :data:`SECTION_MAX` views a section
+  has a tab per page, each page a grid of whole scenarios of at most that many views (a
+  seed legend fits a view of a 2 × 3 grid, not of a 5 × 3 one).
 
 Every view lists the entity paths it shows. A query such as ``$origin/**/return_ma``
 matches nothing in Rerun 0.41 (``/**`` is allowed only at the end of a path).
@@ -40,8 +41,8 @@ ROLLOUT_TIMELINE = "sim_time"
 CURVE_TIMELINE = "episode"
 #: At most this many learning-curve views share one grid; more go in tabs per section.
 GRID_MAX = 6
-#: At most this many learning-curve views in one section's grid; more: a tab per scenario.
-SECTION_MAX = 15
+#: At most this many learning-curve views in one section's grid; more: pages of scenarios.
+SECTION_MAX = 6
 #: At most this many policies' tabs in one bar (about what a 1600 px window shows); a
 #: group with more gets a tab per base (:func:`_split_by_base`).
 TAB_MAX = 8
@@ -181,16 +182,31 @@ def _grid(views: list[rrb.TimeSeriesView], name: str) -> rrb.Grid:
     return rrb.Grid(*views, grid_columns=min(3, len(views)), name=name)
 
 
+def _pages(subs: dict[str, list[CurvePanel]]) -> list[tuple[str, list[CurvePanel]]]:
+    """Whole scenarios packed in order into pages of at most :data:`SECTION_MAX` views,
+    each named by its scenario, or by its first and last ("paper … learnable")."""
+    pages: list[tuple[list[str], list[CurvePanel]]] = []
+    for sub, cs in subs.items():
+        if pages and len(pages[-1][1]) + len(cs) <= SECTION_MAX:
+            pages[-1][0].append(sub)
+            pages[-1][1].extend(cs)
+        else:
+            pages.append(([sub], list(cs)))
+    return [
+        (names[0] if len(names) == 1 else f"{names[0]} … {names[-1]}", cs) for names, cs in pages
+    ]
+
+
 def _section(name: str, panels: list[CurvePanel]) -> rrb.Container:
-    """A section's views in one grid, or, more than :data:`SECTION_MAX`, a tab of a grid
-    per what follows the configuration in their names (scenario, overrides, variant)."""
+    """A section's views in one grid, or, more than :data:`SECTION_MAX`, a tab per page of
+    the scenarios (what follows the configuration in their names: scenario, variant)."""
     if len(panels) <= SECTION_MAX:
         return _grid([_curve_view(c) for c in panels], name)
     subs: dict[str, list[CurvePanel]] = {}
     for c in panels:
         subs.setdefault(c.label.partition(" · ")[2] or c.label, []).append(c)
     return rrb.Tabs(
-        *(_grid([_curve_view(c) for c in cs], sub) for sub, cs in subs.items()), name=name
+        *(_grid([_curve_view(c) for c in cs], page) for page, cs in _pages(subs)), name=name
     )
 
 

@@ -377,14 +377,27 @@ class Recording:
         return len(runs)
 
 
+#: Greedy episodes are logged until this many iterations (or :data:`MAX_GREEDY_EPISODES`):
+#: a policy that falls within an iteration or two still draws lines, not a point.
+MIN_GREEDY_ITERATIONS = 50
+MAX_GREEDY_EPISODES = 20
+
+
 def greedy_rollouts(
     recording: Recording,
     specs: Sequence,
     entity: str | None = None,
     runs_root: str | Path | None = None,
     names: Sequence[str] | None = None,
+    min_iterations: int = MIN_GREEDY_ITERATIONS,
+    max_episodes: int = MAX_GREEDY_EPISODES,
 ) -> pd.DataFrame:
     """Rolls out and logs the greedy policy of each trained run, on its own scenario and seed.
+
+    The first episode starts from the run's seed (``env.load(scenario, seed=seed)``'s first
+    tilt); while fewer than ``min_iterations`` are logged, further episodes follow in the
+    same session (the next tilts it draws), up to ``max_episodes``, each marked as an
+    episode of its own in the recording.
 
     Args:
         recording: where to log.
@@ -392,12 +405,18 @@ def greedy_rollouts(
         entity: entity name; default per run configuration (kind, hidden, gamma, alpha).
         runs_root: the runs directory (default ``results/runs``).
         names: one entity name per spec (overrides ``entity``), e.g. ``learner/variant``.
+        min_iterations: log episodes until at least this many iterations (>= 1).
+        max_episodes: but no more than this many episodes per run (>= 1).
 
     Returns:
-        The rollout tables stacked with ``key``, ``policy`` and ``seed`` columns.
+        The rollout tables stacked with ``key``, ``policy``, ``seed`` and ``episode``
+        (0 for the first) columns.
     """
     if names is not None and len(names) != len(specs):
         raise ValueError(f"{len(names)} names for {len(specs)} runs")
+    for field_name, value in (("min_iterations", min_iterations), ("max_episodes", max_episodes)):
+        if int(value) < 1:
+            raise ValueError(f"{field_name} must be >= 1, got {value!r}")
     frames = []
     for k, spec in enumerate(specs):
         policy = store.load_policy(spec, runs_root)
@@ -409,13 +428,34 @@ def greedy_rollouts(
             net = f"_{cfg.hidden_label}_g{cfg.gamma:g}" if spec.kind == "dqn" else ""
             name = f"{spec.kind}{net}_alpha_{cfg.alpha:g}"
             label = with_scenario(spec_label(spec), spec.scenario_name)
-        t = recording.rollout(name, e, policy, seed=int(spec.seed), label=label)
-        t = t.drop(columns=["q_values"], errors="ignore")
-        t.insert(0, "seed", int(spec.seed))
-        t.insert(0, "policy", name)
-        t.insert(0, "key", spec.key)
-        frames.append(t)
+        logged = 0
+        for episode in range(int(max_episodes)):
+            seed = int(spec.seed) if episode == 0 else None  # then the session's next tilts
+            t = recording.rollout(name, e, policy, seed=seed, label=label)
+            t = t.drop(columns=["q_values"], errors="ignore")
+            t.insert(0, "episode", episode)
+            t.insert(0, "seed", int(spec.seed))
+            t.insert(0, "policy", name)
+            t.insert(0, "key", spec.key)
+            frames.append(t)
+            logged += len(t)
+            if logged >= min_iterations:
+                break
     return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()
+
+
+def greedy_summary(greedy: pd.DataFrame) -> pd.DataFrame:
+    """Per policy and seed, from :func:`greedy_rollouts`' table: the iterations held in the
+    first greedy episode, the episodes logged, and the mean iterations held per episode."""
+    held = greedy.groupby(["policy", "seed", "episode"], sort=False)["reward"].sum()
+    by = held.groupby(level=["policy", "seed"], sort=False)
+    return pd.DataFrame(
+        {
+            "first episode: iterations held": by.first().astype(int),
+            "episodes logged": by.size(),
+            "mean iterations held": by.mean().round(1),
+        }
+    )
 
 
 def read_component(

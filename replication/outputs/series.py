@@ -131,12 +131,13 @@ def log_events(
     """A text log line at the episode's start and at its end."""
     last = table.iloc[-1]
     initial = table.attrs.get("initial_reading", math.nan)
+    origin = f"seed {seed}" if seed is not None else "the session's next tilt"
     rec.set_time("iteration", sequence=int(it0))
     rec.set_time("sim_time", duration=float(t0))
     rec.log(
         f"{ent}/events",
         rr.TextLog(
-            f"episode {episode} start (seed {seed}): initial reading {initial:.3f}", level="INFO"
+            f"episode {episode} start ({origin}): initial reading {initial:.3f}", level="INFO"
         ),
     )
     end = "left the limit" if bool(last["terminated"]) else "reached the cap"

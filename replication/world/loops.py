@@ -94,7 +94,7 @@ EPISODE = np.dtype(
         ("per_step", np.int64),  # 1: pause after every step that stays inside
         ("x", np.float64),  # the current reading
         ("s", np.int64),  # Q-learning: the current state
-        ("target", np.float64),  # a leaving iteration is penalised if length - 1 <= target
+        ("goal", np.float64),  # a leaving iteration is penalised if length - 1 <= goal
         ("penalty", np.float64),
     ]
 )
@@ -119,6 +119,22 @@ World, Episode, QTable = jit.records(WORLD), jit.records(EPISODE), jit.records(Q
 Physics = t.Tuple((F64, F64, F64, I64x2, F64))
 #: The replay memory's arrays: (s, a, r, s', done), and (write position, size).
 Memory = t.Tuple((F64, I64, F64, F64, BOOL))
+
+
+def record_array(dtype: np.dtype) -> np.ndarray:
+    """A one-element array of ``dtype`` records, zeroed, in the form the loops take: a
+    plain array when compiled (numba's dispatcher types it in about a microsecond, a
+    ``recarray`` in about twenty), a ``recarray`` when they run as Python (they read its
+    fields as attributes). ``fields(array)`` reads and writes it by name from Python."""
+    array = np.zeros(1, dtype)
+    return array if MODE == "compiled" else array.view(np.recarray)
+
+
+def fields(array: np.ndarray) -> np.record:
+    """The record of a :func:`record_array`, its fields as attributes (a view: writes go
+    to the array the loops read)."""
+    return array.view(np.recarray)[0]
+
 
 mj_step = jit.mujoco_function("mj_step")
 mj_setState = jit.mujoco_function("mj_setState")
@@ -341,7 +357,7 @@ def q_episode(world, phys, episode, u, ra, commands, table, q, pi, edges) -> int
         e.x = x
         if not inside(world, x):
             e.status = LEFT
-            if e.length - 1 <= e.target:  # the total reward so far: 1 per iteration inside
+            if e.length - 1 <= e.goal:  # the total reward so far: 1 per iteration inside
                 q_update(table, q, pi, s, a, e.penalty, -1)
             return e.status
         rate = phys[1][world[0].rate_index] * RAD2DEG
@@ -390,7 +406,7 @@ def dqn_episode(world, phys, episode, u, ra, commands, cuts, acts, memory, at) -
         e.x = x2
         if not inside(world, x2):
             e.status = LEFT
-            if e.length - 1 <= e.target:  # the total reward so far, as in Q-learning
+            if e.length - 1 <= e.goal:  # the total reward so far, as in Q-learning
                 remember(memory, at, x, a, e.penalty, x2, True)
             return e.status
         remember(memory, at, x, a, 1.0, x2, False)

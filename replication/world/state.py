@@ -39,8 +39,8 @@ class WorldState:
         self.scenario = scenario
         self.data = data
         self.mj_model, self.mj_data = mj_model.ptr, data.ptr  # the raw MuJoCo structs
-        self.record = np.zeros(1, loops.WORLD).view(np.recarray)
-        w = self.world = self.record[0]
+        self.record = loops.record_array(loops.WORLD)
+        w = self.world = loops.fields(self.record)
         m = mj_model.ptr
         root = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "root")
         w.m, w.d = m._address, data.ptr._address
