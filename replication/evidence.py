@@ -282,9 +282,10 @@ def simulate_prefill(
     e = env_mod.load(scenario, seed=seed, pitch_limit=90.0, max_iterations=iterations)
     rng = np.random.default_rng(seed)
     e.reset_reading()
+    qpos, y = e.physics.data.qpos, e.state.world.quat + 2  # orientation()[2], unnamed: fast
     out = np.empty(iterations + 1)
-    out[0] = e.physics.orientation()[2]
+    out[0] = qpos[y]
     for i, a in enumerate(rng.integers(0, len(PAPER_ACTIONS), iterations), 1):
         e.advance(PAPER_ACTIONS[a])
-        out[i] = e.physics.orientation()[2]
+        out[i] = qpos[y]
     return out

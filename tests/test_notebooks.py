@@ -24,6 +24,10 @@ from replication.world import scenarios
 pytestmark = pytest.mark.xdist_group("notebooks")
 
 TINY = {"scenario": "gazebo", "seeds": [0], "episodes": 3, "iterations": 100}
+#: Per notebook, on top of TINY. 06 matches the registered scenarios only (5 variants, not
+#: 14: its 30 seeds per variant are the suite's longest run; gazebo's mechanisms are more
+#: variants of the same code, matched by every `make replicate`).
+EXTRA = {"06_authors_world": {"ablation_bases": []}}
 NOTEBOOKS = pipeline.NOTEBOOKS
 REQUIRED = ("scenario", "seeds", "episodes", "iterations")
 
@@ -195,7 +199,7 @@ def test_notebook_defaults_are_the_papers_settings():
 # --- execution -------------------------------------------------------------------------------
 @pytest.mark.parametrize("name", NOTEBOOKS)
 def test_notebook_executes_and_writes_its_outputs(name, results):
-    out = pipeline.execute(name, TINY, stream=False, timeout=600)
+    out = pipeline.execute(name, {**TINY, **EXTRA.get(name, {})}, stream=False, timeout=600)
     assert out == results / "notebooks" / f"{name}.ipynb"
     nb = json.loads(out.read_text())
     errors = [
@@ -254,7 +258,7 @@ def test_notebook_executes_and_writes_its_outputs(name, results):
             assert 1 <= len(held) <= 100
     if name == "06_authors_world":
         match_rows = pd.read_csv(results / "data/06_match.csv")
-        assert set(match_rows["variant"]) == set(experiments.scenario_variants([], ("gazebo",)))
+        assert set(match_rows["variant"]) == set(experiments.scenario_variants([], ()))
         gz = match_rows[
             (match_rows["variant"] == "gazebo") & (match_rows["fingerprint"] == "quantum")
         ]
@@ -267,7 +271,8 @@ def test_notebook_executes_and_writes_its_outputs(name, results):
         body = (results / "REPORT.md").read_text()
         assert body.splitlines()[2].startswith("> **Smoke test")  # other settings: a banner
         assert "| Q1 | Q-learning, α 0.7: reaches the maximum" in body  # the claim table
-        assert "| `gazebo, no velocity reset` |" in body  # gazebo's mechanisms, matched
+        matched = pd.read_csv(results / "data/06_match.csv")["variant"].unique()
+        assert all(f"| `{v}` |" in body for v in matched)  # every variant 06 matched
         assert "## The authors' output as evidence" in body
         claims = pd.read_csv(results / "data/07_claims.csv")
         assert set(claims["verdict"]) == {"inconclusive"}  # one seed decides nothing
